@@ -1,0 +1,1 @@
+"""File formats and paths: the only part of fragtrack that opens files."""

@@ -1,0 +1,172 @@
+"""The column contract of every table that stages hand over or write as Parquet.
+
+A table is a pandas DataFrame with exactly the columns of its :class:`TableSchema`, in that
+order, with those dtypes. :func:`conform` checks a frame and casts it; :func:`empty` makes an
+empty frame with the right columns. The schema version goes into every Parquet file's metadata
+(see :mod:`fragtrack.io.tables`); bump it when a column changes meaning.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from fragtrack.errors import SchemaError
+
+SCHEMA_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Column:
+    """One column: its name (with the unit in it), its dtype and what it holds."""
+
+    name: str
+    dtype: str
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class TableSchema:
+    """The columns of one table, in order."""
+
+    name: str
+    columns: tuple[Column, ...]
+    version: int = SCHEMA_VERSION
+
+    @property
+    def names(self) -> list[str]:
+        return [column.name for column in self.columns]
+
+    @property
+    def dtypes(self) -> dict[str, str]:
+        return {column.name: column.dtype for column in self.columns}
+
+
+def empty(schema: TableSchema) -> pd.DataFrame:
+    """An empty DataFrame with the columns and dtypes of ``schema``."""
+    return pd.DataFrame({c.name: pd.Series(dtype=_pandas_dtype(c.dtype)) for c in schema.columns})
+
+
+def _pandas_dtype(dtype: str) -> object:
+    return object if dtype == "object" else ("str" if dtype == "string" else dtype)
+
+
+def conform(frame: pd.DataFrame, schema: TableSchema, *, source: str = "") -> pd.DataFrame:
+    """Check that ``frame`` has the columns of ``schema``; return it cast and in column order.
+
+    Raises
+    ------
+    SchemaError
+        If a column is missing or extra, or cannot be cast to its dtype. The message names the
+        table, the column and ``source`` (a file or stage) when given.
+    """
+    where = source or f"table '{schema.name}'"
+    missing = [name for name in schema.names if name not in frame.columns]
+    if missing:
+        raise SchemaError(
+            f"missing columns {missing}", path=where, expected=f"columns {schema.names}"
+        )
+    extra = [name for name in frame.columns if name not in schema.names]
+    if extra:
+        raise SchemaError(f"unexpected columns {extra}", path=where, expected=str(schema.names))
+    out = frame.loc[:, schema.names].copy()
+    for column in schema.columns:
+        if column.dtype in ("object",):
+            continue
+        try:
+            if column.dtype == "string":
+                out[column.name] = out[column.name].astype("str")
+            elif column.dtype.startswith("int") and out[column.name].isna().any():
+                raise ValueError("holds missing values")
+            else:
+                out[column.name] = out[column.name].astype(column.dtype)
+        except (TypeError, ValueError) as exc:
+            raise SchemaError(
+                f"cannot be read as {column.dtype}: {exc}", path=where, field=column.name
+            ) from exc
+    return out.reset_index(drop=True)
+
+
+def from_records(records: list[dict[str, object]], schema: TableSchema) -> pd.DataFrame:
+    """A conformed DataFrame from a list of row mappings (an empty list gives an empty table)."""
+    if not records:
+        return empty(schema)
+    return conform(pd.DataFrame.from_records(records), schema)
+
+
+def _columns(*specs: tuple[str, str, str]) -> tuple[Column, ...]:
+    return tuple(Column(name, dtype, description) for name, dtype, description in specs)
+
+
+GT_FRAGMENTS = TableSchema(
+    "gt_fragments",
+    _columns(
+        ("experiment_id", "string", "experiment identifier"),
+        ("fragment_id", "int64", "true fragment identifier (1-based)"),
+        ("shape_kind", "string", "voronoi_cell | rock | sphere | box"),
+        ("volume_mm3", "float64", "exact volume of the closed mesh"),
+        ("surface_area_mm2", "float64", "surface area of the mesh"),
+        ("density_g_cm3", "float64", "material density"),
+        ("mass_g", "float64", "density × volume"),
+        ("equivalent_diameter_mm", "float64", "diameter of the sphere of equal volume"),
+        ("spin_rad_s", "float64", "magnitude of the constant angular velocity"),
+        ("mesh_file", "string", "mesh in the object frame, relative to ground_truth/"),
+    ),
+)
+
+GT_POSES = TableSchema(
+    "gt_poses",
+    _columns(
+        ("experiment_id", "string", "experiment identifier"),
+        ("fragment_id", "int64", "true fragment identifier"),
+        ("frame", "int64", "frame number"),
+        ("t_s", "float64", "frame / fps"),
+        ("tx_mm", "float64", "rig_from_object translation = centre of mass in the rig frame"),
+        ("ty_mm", "float64", ""),
+        ("tz_mm", "float64", ""),
+        ("qw", "float64", "rig_from_object rotation as a unit quaternion (w, x, y, z)"),
+        ("qx", "float64", ""),
+        ("qy", "float64", ""),
+        ("qz", "float64", ""),
+        ("vx_mm_s", "float64", "true velocity of the centre of mass in the rig frame"),
+        ("vy_mm_s", "float64", ""),
+        ("vz_mm_s", "float64", ""),
+    ),
+)
+
+GT_PROJECTIONS = TableSchema(
+    "gt_projections",
+    _columns(
+        ("experiment_id", "string", "experiment identifier"),
+        ("fragment_id", "int64", "true fragment identifier"),
+        ("camera_id", "string", "camera identifier"),
+        ("frame", "int64", "frame number"),
+        ("area_px", "float64", "visible (unoccluded) mask area in pixels"),
+        ("full_area_px", "float64", "silhouette area ignoring occlusion by other fragments"),
+        ("u_px", "float64", "centroid of the visible mask"),
+        ("v_px", "float64", ""),
+        ("u_com_px", "float64", "projection of the true centre of mass"),
+        ("v_com_px", "float64", ""),
+        ("bbox_u0", "int64", "box of the visible mask, inclusive"),
+        ("bbox_v0", "int64", ""),
+        ("bbox_u1", "int64", ""),
+        ("bbox_v1", "int64", ""),
+        ("truncated", "bool", "the silhouette touches the image border"),
+    ),
+)
+
+ALL_SCHEMAS: dict[str, TableSchema] = {
+    schema.name: schema for schema in (GT_FRAGMENTS, GT_POSES, GT_PROJECTIONS)
+}
+
+
+def register(schema: TableSchema) -> TableSchema:
+    """Add a schema to :data:`ALL_SCHEMAS` (stages call this for their own tables)."""
+    ALL_SCHEMAS[schema.name] = schema
+    return schema
+
+
+def is_integer_dtype(dtype: str) -> bool:
+    return np.issubdtype(np.dtype(dtype), np.integer) if dtype not in ("string", "object") else False
