@@ -1,0 +1,35 @@
+"""Shared test set-up: Prefect in a temporary home, no telemetry; shared paths."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import pytest
+
+_PREFECT_HOME = tempfile.mkdtemp(prefix="fragtrack-prefect-home-")
+os.environ.setdefault("PREFECT_HOME", _PREFECT_HOME)
+os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+os.environ.setdefault("DO_NOT_TRACK", "1")
+os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _shared_dir() -> Path:
+    for candidate in (REPO_ROOT.parent / "shared", REPO_ROOT / "shared"):
+        if (candidate / "data").is_dir():
+            return candidate
+    return REPO_ROOT.parent / "shared"
+
+
+SHARED_DATA = _shared_dir() / "data"
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """The real third-party data of ``../shared/data`` (skips when absent)."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"shared data not found at {SHARED_DATA}")
+    return SHARED_DATA
