@@ -48,10 +48,89 @@ class SynthConfig:
 
 
 @dataclass(frozen=True)
+class SegmentationConfig:
+    """Settings of segmentation by background subtraction (:mod:`fragtrack.segmentation`)."""
+
+    background_frames: int = 10
+    """Frames for the background model when the archive has no background frames: the first N."""
+    k_sigma: float = 5.0
+    """Foreground threshold in units of the background noise sigma (robust, from the stack)."""
+    min_contrast: float = 0.0
+    """Lower bound of the threshold as a fraction of full scale (2**bit_depth − 1)."""
+    polarity: Literal["both", "dark", "bright"] = "both"
+    """Fragments darker than, brighter than, or different from the background."""
+    opening_radius_px: int = 1
+    """Morphological opening of the foreground mask (0: none)."""
+    closing_radius_px: int = 1
+    """Morphological closing of the foreground mask (0: none)."""
+    min_pixels: int = 6
+    """Smallest connected component kept (pixels above threshold)."""
+    contour_level: float = 0.5
+    """Iso-level of the soft foreground map (difference / fragment contrast) for the contour."""
+
+
+@dataclass(frozen=True)
+class StereoConfig:
+    """Settings of epipolar correspondence between two cameras (:mod:`fragtrack.stereo`)."""
+
+    max_epipolar_px: float = 6.0
+    """Gate: largest symmetric epipolar distance of two centroids (undistorted pixels)."""
+    min_extent_iou: float = 0.3
+    """Gate: smallest overlap of the two silhouettes' pencils of epipolar planes."""
+    epipolar_scale_px: float = 1.0
+    """Epipolar distance that costs as much as ``extent_weight`` × (1 − IoU) of 1."""
+    extent_weight: float = 4.0
+    """Weight of the extent (epipolar-plane interval) mismatch in the cost."""
+    ambiguity_margin: float = 1.0
+    """A second candidate within this cost of the chosen one makes a pair ambiguous."""
+
+
+@dataclass(frozen=True)
+class TrackingConfig:
+    """Settings of the 3D Kalman tracker (:mod:`fragtrack.tracking`)."""
+
+    gravity_mm_s2: tuple[float, float, float] | None = None
+    """Gravity in the rig frame; None: the caller (rig / experiment) must give it."""
+    accel_noise_mm_s2: float = 2000.0
+    """Std of the unmodelled acceleration (drag, ...): white-noise process noise."""
+    measurement_sigma_mm: float | None = None
+    """Std of a triangulated point per axis; None: estimated from the ray residuals."""
+    min_measurement_sigma_mm: float = 0.001
+    """Floor of the estimated measurement sigma."""
+    initial_speed_sigma_mm_s: float = 10_000.0
+    """Std of the velocity of a newborn track (its velocity is unknown)."""
+    gate: Literal["mahalanobis", "euclidean"] = "mahalanobis"
+    gate_chi2: float = 25.0
+    """Mahalanobis gate: squared distance (3 degrees of freedom; 25 ≈ p 1.5e-5)."""
+    gate_mm: float = 2.0
+    """Euclidean gate (mm) when ``gate`` is euclidean, and a hard cap for either gate."""
+    birth_hits: int = 3
+    """A tentative track is confirmed after this many hits ..."""
+    birth_window: int = 5
+    """... within this many frames from its first hit (m of n)."""
+    max_coast_frames: int = 5
+    """A confirmed track survives this many consecutive missed frames, then dies."""
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """Settings of motion smoothing (:mod:`fragtrack.motion`)."""
+
+    window_frames: int = 31
+    """Width of the local polynomial fit in frames (odd)."""
+    polyorder: int = 2
+    """Degree of the local polynomial (2: exact for ballistic motion)."""
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """All stage settings of one run. Stages add their sections here as they land."""
 
     synth: SynthConfig = field(default_factory=SynthConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+    stereo: StereoConfig = field(default_factory=StereoConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    motion: MotionConfig = field(default_factory=MotionConfig)
 
 
 def _check_value(value: Any, annotation: Any, key: str, source: str) -> Any:

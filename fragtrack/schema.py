@@ -157,8 +157,123 @@ GT_PROJECTIONS = TableSchema(
     ),
 )
 
+DETECTIONS = TableSchema(
+    "detections",
+    _columns(
+        ("experiment_id", "string", "experiment identifier"),
+        ("camera_id", "string", "camera identifier"),
+        ("frame", "int64", "frame number"),
+        ("t_s", "float64", "frame / fps"),
+        ("detection_id", "int64", "0-based index within (camera_id, frame): the key is all three"),
+        ("u_px", "float64", "centroid of the sub-pixel region (distorted pixels, OpenCV)"),
+        ("v_px", "float64", ""),
+        ("area_px", "float64", "area enclosed by the sub-pixel contour"),
+        ("pixel_count", "int64", "pixels of the thresholded connected component"),
+        ("bbox_u0", "int64", "box of the thresholded component, inclusive"),
+        ("bbox_v0", "int64", ""),
+        ("bbox_u1", "int64", ""),
+        ("bbox_v1", "int64", ""),
+        ("mean_intensity", "float64", "mean recorded value over the component (DN)"),
+        ("contrast", "float64", "mean frame − background over the component (DN; < 0 darker)"),
+        ("touches_border", "bool", "the component touches the image border"),
+        ("method", "string", "background | maskrcnn"),
+        ("score", "float64", "detection confidence: |contrast| / noise sigma for 'background'"),
+        (
+            "contour_uv_px",
+            "object",
+            "outer sub-pixel contour, closed, flattened [u0, v0, u1, v1, ...] (list<double>)",
+        ),
+    ),
+)
+
+MATCHES = TableSchema(
+    "matches",
+    _columns(
+        ("experiment_id", "string", "experiment identifier"),
+        ("frame", "int64", "frame number"),
+        ("t_s", "float64", "frame / fps"),
+        ("camera_id_a", "string", "first camera of the pair"),
+        ("detection_id_a", "int64", "detection in camera a; -1 when seen by camera b only"),
+        ("camera_id_b", "string", "second camera of the pair"),
+        ("detection_id_b", "int64", "detection in camera b; -1 when seen by camera a only"),
+        ("epipolar_distance_px", "float64", "symmetric: mean of the two distances below"),
+        ("epipolar_distance_a_px", "float64", "centroid a to the epipolar line of b (undist.)"),
+        ("epipolar_distance_b_px", "float64", "centroid b to the epipolar line of a (undist.)"),
+        ("extent_iou", "float64", "overlap of the two views' pencils of epipolar planes"),
+        ("cost", "float64", "assignment cost; NaN for one-view rows"),
+        ("n_candidates", "int64", "candidates inside the gate for this row's detection(s)"),
+        ("status", "string", "matched | ambiguous | single_view"),
+        ("ambiguous", "bool", "another candidate inside the gate had a similar cost"),
+        ("unequal_counts", "bool", "the two cameras have different detection counts this frame"),
+    ),
+)
+
+POINTS = TableSchema(
+    "points",
+    _columns(
+        ("experiment_id", "string", "experiment identifier"),
+        ("frame", "int64", "frame number"),
+        ("t_s", "float64", "frame / fps"),
+        ("camera_id_a", "string", "first camera of the pair"),
+        ("detection_id_a", "int64", "detection in camera a"),
+        ("camera_id_b", "string", "second camera of the pair"),
+        ("detection_id_b", "int64", "detection in camera b"),
+        ("x_mm", "float64", "midpoint of the two rays' common perpendicular, rig frame"),
+        ("y_mm", "float64", ""),
+        ("z_mm", "float64", ""),
+        ("ray_distance_mm", "float64", "length of the common perpendicular (ray residual)"),
+        ("reprojection_a_px", "float64", "|project(point) − centroid| in camera a"),
+        ("reprojection_b_px", "float64", "|project(point) − centroid| in camera b"),
+        ("ray_angle_deg", "float64", "angle between the two rays"),
+        ("match_status", "string", "status of the match row (matched | ambiguous)"),
+        ("status", "string", "ok | parallel_rays | behind_camera"),
+    ),
+)
+
+TRACKS = TableSchema(
+    "tracks",
+    _columns(
+        ("experiment_id", "string", "experiment identifier"),
+        ("track_id", "int64", "fragment id: 1-based, in order of track confirmation"),
+        ("frame", "int64", "frame number"),
+        ("t_s", "float64", "frame / fps"),
+        ("status", "string", "measured | coasted (predicted through a missed frame)"),
+        ("detection_id_a", "int64", "detection in camera a of the assigned point; -1 coasted"),
+        ("detection_id_b", "int64", "detection in camera b of the assigned point; -1 coasted"),
+        ("x_raw_mm", "float64", "triangulated point assigned to the track; NaN when coasted"),
+        ("y_raw_mm", "float64", ""),
+        ("z_raw_mm", "float64", ""),
+        ("x_mm", "float64", "Kalman-filtered position (causal), rig frame"),
+        ("y_mm", "float64", ""),
+        ("z_mm", "float64", ""),
+        ("vx_mm_s", "float64", "Kalman-filtered velocity"),
+        ("vy_mm_s", "float64", ""),
+        ("vz_mm_s", "float64", ""),
+        ("position_sigma_mm", "float64", "sqrt(trace(P_position) / 3)"),
+        ("velocity_sigma_mm_s", "float64", "sqrt(trace(P_velocity) / 3)"),
+        ("x_smooth_mm", "float64", "smoothed position (fragtrack.motion; NaN until then)"),
+        ("y_smooth_mm", "float64", ""),
+        ("z_smooth_mm", "float64", ""),
+        ("vx_smooth_mm_s", "float64", "smoothed velocity"),
+        ("vy_smooth_mm_s", "float64", ""),
+        ("vz_smooth_mm_s", "float64", ""),
+        ("ax_smooth_mm_s2", "float64", "smoothed acceleration"),
+        ("ay_smooth_mm_s2", "float64", ""),
+        ("az_smooth_mm_s2", "float64", ""),
+    ),
+)
+
 ALL_SCHEMAS: dict[str, TableSchema] = {
-    schema.name: schema for schema in (GT_FRAGMENTS, GT_POSES, GT_PROJECTIONS)
+    schema.name: schema
+    for schema in (
+        GT_FRAGMENTS,
+        GT_POSES,
+        GT_PROJECTIONS,
+        DETECTIONS,
+        MATCHES,
+        POINTS,
+        TRACKS,
+    )
 }
 
 
