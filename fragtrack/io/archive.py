@@ -15,15 +15,25 @@ from typing import Any
 import cv2
 import numpy as np
 
-from fragtrack.errors import ArchiveError
+from fragtrack.errors import (
+    ArchiveError,
+    CalibrationFileError,
+    FragtrackError,
+    FrameReadError,
+    InputError,
+)
 from fragtrack.io.atomic import atomic_path
 from fragtrack.io.experiment_spec import (
     EXPERIMENT_FILE,
     EXPERIMENT_SCHEMA_VERSION,
     check_experiment_mapping,
+    check_positive_number,
     normalise,
 )
-from fragtrack.io.yamlfile import write_yaml
+from fragtrack.io.frames import FrameSource, open_frame_source
+from fragtrack.io.rigfile import read_rig
+from fragtrack.io.yamlfile import read_yaml_mapping, write_yaml
+from fragtrack.records import Camera, Rig
 
 PNG_COMPRESSION = 1
 WRITABLE_FRAME_SUFFIXES = (".png", ".tif", ".tiff")
@@ -150,3 +160,602 @@ def write_frame(path: str | os.PathLike[str], image: np.ndarray) -> Path:
         if not cv2.imwrite(str(tmp), np.ascontiguousarray(image), params):
             raise ArchiveError("could not be written", path=path, field="image")
     return path
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+CALIBRATION_IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
+SPHERE_LAYOUT_KEYS = ("diameter_mm", "centres_mm")
+GROUND_TRUTH_DIR = "ground_truth"
+
+
+@dataclass(frozen=True)
+class BoardSpec:
+    """The calibration board that the board images show (``targets.board``)."""
+
+    pattern: str
+    cols: int
+    rows: int
+    square_mm: float
+    marker_mm: float | None = None
+    dictionary: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class SphereTargetSpec:
+    """The sphere target (``targets.spheres``).
+
+    ``centres_mm`` is the (N, 3) array of sphere centres in the target's frame from the layout
+    file, or None when no layout is given.
+    """
+
+    diameter_mm: float
+    layout_path: Path | None = None
+    centres_mm: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class TargetsSpec:
+    """What the target images show; either part may be None."""
+
+    board: BoardSpec | None = None
+    spheres: SphereTargetSpec | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ExperimentCamera:
+    """One camera of an experiment: its frames and optional extra images.
+
+    ``calibration_path`` is the rig file its calibration is read from (its own ``calibration``
+    or the experiment's), or None when neither is given.
+    """
+
+    camera_id: str
+    source: FrameSource
+    background: FrameSource | None
+    board_images: tuple[Path, ...]
+    sphere_images: tuple[Path, ...]
+    calibration_path: Path | None
+
+
+@dataclass(frozen=True, eq=False)
+class Experiment:
+    """An opened experiment: everything ``experiment.yaml`` says, checked, with lazy frames.
+
+    ``frame_range`` is ``(first, last)``, inclusive frame numbers to process (the whole
+    recording unless ``experiment.yaml`` narrows it). ``rig`` holds the cameras in the order of
+    ``camera_ids``, or is None when opened with ``require_calibration=False`` and some camera
+    has no calibration file yet.
+    """
+
+    experiment_id: str
+    folder: Path
+    yaml_path: Path
+    fps: float
+    exposure_s: float | None
+    density_g_cm3: float
+    frame_range: tuple[int, int]
+    notes: str
+    cameras: tuple[ExperimentCamera, ...]
+    rig: Rig | None
+    calibration_path: Path | None
+    targets: TargetsSpec
+    ground_truth: Path | None
+
+    @property
+    def id(self) -> str:
+        """The experiment id (``experiment_id`` of every table)."""
+        return self.experiment_id
+
+    @property
+    def camera_ids(self) -> tuple[str, ...]:
+        """The camera ids in the order of ``experiment.yaml``."""
+        return tuple(camera.camera_id for camera in self.cameras)
+
+    @property
+    def frame_numbers(self) -> range:
+        """The frame numbers of ``frame_range``."""
+        return range(self.frame_range[0], self.frame_range[1] + 1)
+
+    def camera(self, camera_id: str) -> ExperimentCamera:
+        """The camera ``camera_id``; an :class:`ArchiveError` naming the ids there are."""
+        for camera in self.cameras:
+            if camera.camera_id == camera_id:
+                return camera
+        raise ArchiveError(
+            f"experiment {self.experiment_id!r} has no camera {camera_id!r}",
+            path=self.yaml_path,
+            field="cameras",
+            expected=f"one of {list(self.camera_ids)}",
+        )
+
+    def frames(self, camera_id: str) -> FrameSource:
+        """The frame source of camera ``camera_id``."""
+        return self.camera(camera_id).source
+
+    def read_frame(self, camera_id: str, frame: int) -> np.ndarray:
+        """Frame number ``frame`` of camera ``camera_id`` as a (H, W) uint8/uint16 array."""
+        return self.frames(camera_id).read(frame)
+
+    def background_frames(self, camera_id: str) -> FrameSource | None:
+        """The background frames of camera ``camera_id``, or None when it has none."""
+        return self.camera(camera_id).background
+
+    def __repr__(self) -> str:
+        return (
+            f"Experiment({self.experiment_id!r}, {str(self.folder)!r}, "
+            f"cameras={list(self.camera_ids)}, frames={self.frame_range[0]}…{self.frame_range[1]})"
+        )
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-ready summary of the experiment and its cameras."""
+        cameras = []
+        for camera in self.cameras:
+            source = camera.source.describe()
+            cameras.append(
+                {
+                    "id": camera.camera_id,
+                    **{key: value for key, value in source.items() if key != "fps"},
+                    "source_fps": source["fps"],
+                    "background_frames": None
+                    if camera.background is None
+                    else camera.background.n_frames,
+                    "board_images": len(camera.board_images),
+                    "sphere_images": len(camera.sphere_images),
+                    "calibration": None
+                    if camera.calibration_path is None
+                    else str(camera.calibration_path),
+                }
+            )
+        targets: dict[str, Any] = {}
+        if self.targets.board is not None:
+            targets["board"] = {
+                key: value for key, value in vars(self.targets.board).items() if value is not None
+            }
+        if self.targets.spheres is not None:
+            spheres = self.targets.spheres
+            targets["spheres"] = {
+                "diameter_mm": spheres.diameter_mm,
+                "layout": None if spheres.layout_path is None else str(spheres.layout_path),
+                "count": None if spheres.centres_mm is None else len(spheres.centres_mm),
+            }
+        return {
+            "kind": "experiment",
+            "id": self.experiment_id,
+            "path": str(self.folder),
+            "fps": self.fps,
+            "exposure_s": self.exposure_s,
+            "density_g_cm3": self.density_g_cm3,
+            "frame_range": list(self.frame_range),
+            "frames": len(self.frame_numbers),
+            "notes": self.notes,
+            "calibrated": self.rig is not None,
+            "calibration": None if self.calibration_path is None else str(self.calibration_path),
+            "cameras": cameras,
+            "targets": targets,
+            "ground_truth": None if self.ground_truth is None else str(self.ground_truth),
+        }
+
+
+def _rewrap(exc: InputError, yaml_path: Path, key: str) -> InputError:
+    """The same kind of error, naming ``experiment.yaml`` and ``key`` before the original."""
+    return type(exc)(str(exc), path=yaml_path, field=key)
+
+
+def _resolve(folder: Path, relative: str) -> Path:
+    return (folder / relative).resolve() if not Path(relative).is_absolute() else Path(relative)
+
+
+def _open_source(
+    folder: Path,
+    yaml_path: Path,
+    key: str,
+    relative: str,
+    first_frame: int | None,
+    bit_depth: int | None,
+) -> FrameSource:
+    path = _resolve(folder, relative)
+    if not path.exists():
+        raise ArchiveError(f"{path} not found", path=yaml_path, field=key)
+    try:
+        source = open_frame_source(path, first_frame=first_frame, bit_depth=bit_depth)
+        first = source.read(source.first_frame)
+    except (ArchiveError, FrameReadError) as exc:
+        raise _rewrap(exc, yaml_path, key) from exc
+    if int(first.max(initial=0)) >= 2**source.bit_depth:
+        raise ArchiveError(
+            f"{source.frame_path(source.first_frame)}: frame {source.first_frame} holds the value "
+            f"{int(first.max())}, more than {source.bit_depth} bits",
+            path=yaml_path,
+            field=key,
+            expected=f"values below {2**source.bit_depth} (check 'bit_depth')",
+        )
+    return source
+
+
+def _image_list(folder: Path, yaml_path: Path, key: str, relative: str) -> tuple[Path, ...]:
+    path = _resolve(folder, relative)
+    if not path.is_dir():
+        raise ArchiveError(f"{path} is not a folder", path=yaml_path, field=key)
+    files = tuple(
+        sorted(
+            entry
+            for entry in path.iterdir()
+            if entry.is_file()
+            and not entry.name.startswith(".")
+            and entry.suffix.lower() in CALIBRATION_IMAGE_SUFFIXES
+        )
+    )
+    if not files:
+        raise ArchiveError(
+            f"{path} holds no images",
+            path=yaml_path,
+            field=key,
+            expected=f"files ending in {', '.join(CALIBRATION_IMAGE_SUFFIXES)}",
+        )
+    return files
+
+
+def read_sphere_layout(path: str | os.PathLike[str]) -> tuple[float | None, np.ndarray]:
+    """Read a sphere layout file: ``(diameter_mm or None, centres_mm (N, 3))``."""
+    path = Path(path)
+    data = read_yaml_mapping(path, ArchiveError)
+    unknown = sorted(str(key) for key in data if key not in SPHERE_LAYOUT_KEYS)
+    if unknown:
+        raise ArchiveError(
+            f"unknown keys {unknown}", path=path, field=unknown[0], expected=str(SPHERE_LAYOUT_KEYS)
+        )
+    if "centres_mm" not in data:
+        raise ArchiveError("is missing (required)", path=path, field="centres_mm")
+    try:
+        centres = np.array(data["centres_mm"], dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ArchiveError(
+            "is not a list of numbers", path=path, field="centres_mm", expected="[[x, y, z], ...]"
+        ) from exc
+    if centres.ndim != 2 or centres.shape[1] != 3 or len(centres) == 0:
+        raise ArchiveError(
+            f"has shape {centres.shape}", path=path, field="centres_mm", expected="[[x, y, z], ...]"
+        )
+    if not np.all(np.isfinite(centres)):
+        raise ArchiveError("holds NaN or infinity", path=path, field="centres_mm")
+    centres.setflags(write=False)
+    diameter = None
+    if "diameter_mm" in data:
+        diameter = check_positive_number(data["diameter_mm"], path, "diameter_mm")
+    return diameter, centres
+
+
+def _targets(data: dict[str, Any], folder: Path, yaml_path: Path) -> TargetsSpec:
+    targets = data.get("targets", {})
+    board = None
+    if "board" in targets:
+        entry = targets["board"]
+        board = BoardSpec(
+            pattern=entry["pattern"],
+            cols=int(entry["cols"]),
+            rows=int(entry["rows"]),
+            square_mm=float(entry["square_mm"]),
+            marker_mm=None if "marker_mm" not in entry else float(entry["marker_mm"]),
+            dictionary=entry.get("dictionary"),
+        )
+    spheres = None
+    if "spheres" in targets:
+        entry = targets["spheres"]
+        diameter = float(entry["diameter_mm"])
+        layout_path = centres = None
+        if "layout" in entry:
+            layout_path = _resolve(folder, entry["layout"])
+            if not layout_path.is_file():
+                raise ArchiveError(
+                    f"{layout_path} not found", path=yaml_path, field="targets.spheres.layout"
+                )
+            layout_diameter, centres = read_sphere_layout(layout_path)
+            if layout_diameter is not None and abs(layout_diameter - diameter) > 1e-9 * diameter:
+                raise ArchiveError(
+                    f"is {diameter} but {layout_path} says {layout_diameter}",
+                    path=yaml_path,
+                    field="targets.spheres.diameter_mm",
+                    expected="the same diameter in both files",
+                )
+        spheres = SphereTargetSpec(diameter, layout_path, centres)
+    return TargetsSpec(board=board, spheres=spheres)
+
+
+def _check_same_recording(sources: list[FrameSource], yaml_path: Path, fps: float) -> None:
+    reference = sources[0]
+    for index, source in enumerate(sources):
+        key = f"cameras[{index}].frames"
+        if index and source.n_frames != reference.n_frames:
+            raise ArchiveError(
+                f"{source.path} holds {source.n_frames} frames but camera 0 "
+                f"({reference.path}) holds {reference.n_frames}",
+                path=yaml_path,
+                field=key,
+                expected="the same number of frames in every camera",
+            )
+        if index and source.first_frame != reference.first_frame:
+            raise ArchiveError(
+                f"{source.path} starts at frame {source.first_frame} but camera 0 starts at "
+                f"{reference.first_frame}",
+                path=yaml_path,
+                field=key,
+                expected="the same frame numbers in every camera (set 'first_frame')",
+            )
+        if source.kind == "mraw" and source.fps is not None and abs(source.fps - fps) > 1e-6 * fps:
+            raise ArchiveError(
+                f"is {fps} but the header of {source.path} says {source.fps}",
+                path=yaml_path,
+                field="fps",
+                expected="the recorded frame rate",
+            )
+
+
+def _frame_range(data: dict[str, Any], source: FrameSource, yaml_path: Path) -> tuple[int, int]:
+    if "frame_range" not in data:
+        return source.first_frame, source.last_frame
+    first, last = (int(value) for value in data["frame_range"])
+    if first < source.first_frame or last > source.last_frame:
+        raise ArchiveError(
+            f"is [{first}, {last}] but the recording holds frames {source.first_frame} … "
+            f"{source.last_frame}",
+            path=yaml_path,
+            field="frame_range",
+            expected="a range inside the recording",
+        )
+    return first, last
+
+
+def _calibration(
+    data: dict[str, Any],
+    folder: Path,
+    yaml_path: Path,
+    sources: list[FrameSource],
+    require: bool,
+) -> tuple[Rig | None, Path | None, list[Path | None]]:
+    shared = None if "calibration" not in data else _resolve(folder, data["calibration"])
+    paths: list[Path | None] = []
+    cameras: list[Camera] = []
+    rigs: dict[Path, Rig] = {}
+    complete = True
+    for index, (entry, source) in enumerate(zip(data["cameras"], sources, strict=True)):
+        key = f"cameras[{index}].calibration" if "calibration" in entry else "calibration"
+        path = _resolve(folder, entry["calibration"]) if "calibration" in entry else shared
+        paths.append(path)
+        if path is None or not path.is_file():
+            complete = False
+            if not require:
+                continue
+            if path is None:
+                raise ArchiveError(
+                    f"camera {entry['id']!r} has no calibration",
+                    path=yaml_path,
+                    field=f"cameras[{index}].calibration",
+                    expected="'calibration' in experiment.yaml or in the camera's entry",
+                )
+            raise ArchiveError(f"calibration file {path} not found", path=yaml_path, field=key)
+        if path not in rigs:
+            rigs[path] = read_rig(path)
+        rig = rigs[path]
+        if entry["id"] not in rig.camera_ids:
+            raise CalibrationFileError(
+                f"holds no camera {entry['id']!r} (needed by {yaml_path}, cameras[{index}])",
+                path=path,
+                field="cameras",
+                expected=f"a camera with id {entry['id']!r}; it holds {list(rig.camera_ids)}",
+            )
+        camera = rig.camera(entry["id"])
+        if (camera.width, camera.height) != (source.width, source.height):
+            slot = rig.camera_ids.index(camera.camera_id)
+            raise CalibrationFileError(
+                f"camera {camera.camera_id!r} is {camera.width}x{camera.height} but its frames "
+                f"({source.path}) are {source.width}x{source.height}",
+                path=path,
+                field=f"cameras[{slot}].width/height",
+                expected="the image size of the frames",
+            )
+        cameras.append(camera)
+    if not complete:
+        return None, shared, paths
+    names = {rig.frame_name for rig in rigs.values()}
+    if len(names) > 1:
+        raise CalibrationFileError(
+            f"the cameras' rig files name different rig frames {sorted(names)}",
+            path=yaml_path,
+            field="cameras[].calibration",
+            expected="one rig frame for all cameras",
+        )
+    return Rig(cameras=tuple(cameras), frame_name=names.pop()), shared, paths
+
+
+def _yaml_path(path: str | os.PathLike[str]) -> Path:
+    path = Path(path)
+    if path.is_file() and path.name == EXPERIMENT_FILE:
+        return path
+    if not path.is_dir():
+        raise ArchiveError("experiment folder not found", path=path)
+    yaml_path = path / EXPERIMENT_FILE
+    if not yaml_path.is_file():
+        raise ArchiveError(
+            f"holds no {EXPERIMENT_FILE}", path=path, expected="an experiment folder"
+        )
+    return yaml_path
+
+
+def open_experiment(
+    path: str | os.PathLike[str], *, require_calibration: bool = True
+) -> Experiment:
+    """Open and check one experiment (see docs/archive.md for the format and every check).
+
+    Parameters
+    ----------
+    path : path
+        The experiment folder or its ``experiment.yaml``.
+    require_calibration : bool
+        When True (default) every camera needs a calibration file that exists; when False a
+        missing calibration leaves ``rig`` None (``fragtrack calibrate rig`` makes one). A
+        calibration file that exists is always read and checked.
+
+    Returns
+    -------
+    Experiment
+        Headers and file lists only; frames are read when asked for.
+
+    Raises
+    ------
+    ArchiveError, FrameReadError, CalibrationFileError
+        Naming the file and the key that is wrong and what was expected.
+    """
+    yaml_path = _yaml_path(path)
+    folder = yaml_path.parent.resolve()
+    yaml_path = folder / EXPERIMENT_FILE
+    data = check_experiment_mapping(read_yaml_mapping(yaml_path, ArchiveError), yaml_path)
+    sources: list[FrameSource] = []
+    for index, entry in enumerate(data["cameras"]):
+        sources.append(
+            _open_source(
+                folder,
+                yaml_path,
+                f"cameras[{index}].frames",
+                entry["frames"],
+                entry.get("first_frame"),
+                entry.get("bit_depth"),
+            )
+        )
+    fps = float(data["fps"])
+    _check_same_recording(sources, yaml_path, fps)
+    frame_range = _frame_range(data, sources[0], yaml_path)
+    cameras_extra = []
+    for index, (entry, source) in enumerate(zip(data["cameras"], sources, strict=True)):
+        background = None
+        if "background" in entry:
+            key = f"cameras[{index}].background"
+            background = _open_source(
+                folder, yaml_path, key, entry["background"], None, source.bit_depth
+            )
+            if (background.width, background.height, background.dtype) != (
+                source.width,
+                source.height,
+                source.dtype,
+            ):
+                raise ArchiveError(
+                    f"{background.path} is {background.width}x{background.height} "
+                    f"{background.dtype} but the frames are {source.width}x{source.height} "
+                    f"{source.dtype}",
+                    path=yaml_path,
+                    field=key,
+                    expected="background frames like the camera's frames",
+                )
+        boards = spheres = ()
+        if "board_images" in entry:
+            key = f"cameras[{index}].board_images"
+            boards = _image_list(folder, yaml_path, key, entry["board_images"])
+        if "sphere_images" in entry:
+            key = f"cameras[{index}].sphere_images"
+            spheres = _image_list(folder, yaml_path, key, entry["sphere_images"])
+        cameras_extra.append((background, boards, spheres))
+    targets = _targets(data, folder, yaml_path)
+    rig, shared, calibration_paths = _calibration(
+        data, folder, yaml_path, sources, require_calibration
+    )
+    cameras = tuple(
+        ExperimentCamera(
+            camera_id=entry["id"],
+            source=source,
+            background=background,
+            board_images=boards,
+            sphere_images=spheres,
+            calibration_path=calibration_path,
+        )
+        for entry, source, (background, boards, spheres), calibration_path in zip(
+            data["cameras"], sources, cameras_extra, calibration_paths, strict=True
+        )
+    )
+    ground_truth = folder / GROUND_TRUTH_DIR
+    return Experiment(
+        experiment_id=data["id"],
+        folder=folder,
+        yaml_path=yaml_path,
+        fps=fps,
+        exposure_s=None if "exposure_s" not in data else float(data["exposure_s"]),
+        density_g_cm3=float(data["density_g_cm3"]),
+        frame_range=frame_range,
+        notes=data.get("notes", ""),
+        cameras=cameras,
+        rig=rig,
+        calibration_path=shared,
+        targets=targets,
+        ground_truth=ground_truth if ground_truth.is_dir() else None,
+    )
+
+
+def discover_experiments(archive_path: str | os.PathLike[str]) -> list[Path]:
+    """Every folder at or below ``archive_path`` that holds an ``experiment.yaml``, sorted.
+
+    Hidden folders (``.name``) are not searched.
+    """
+    root = Path(archive_path)
+    if not root.is_dir():
+        raise ArchiveError("archive folder not found", path=root)
+    found = []
+    for current, folders, files in os.walk(root):
+        folders[:] = sorted(name for name in folders if not name.startswith("."))
+        if EXPERIMENT_FILE in files:
+            found.append(Path(current))
+    return sorted(found)
+
+
+@dataclass(frozen=True, eq=False)
+class ArchiveEntry:
+    """One experiment folder of an archive: the opened experiment, or why it could not be."""
+
+    folder: Path
+    experiment: Experiment | None
+    error: FragtrackError | None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+def open_archive(
+    path: str | os.PathLike[str], *, require_calibration: bool = True
+) -> list[ArchiveEntry]:
+    """Open every experiment of an archive; one that fails never stops the others.
+
+    Experiment ids must be unique in the archive: every experiment whose id another one also
+    has gets an :class:`ArchiveError` instead.
+
+    Returns
+    -------
+    list of ArchiveEntry
+        In the order of :func:`discover_experiments`.
+    """
+    entries = []
+    for folder in discover_experiments(path):
+        try:
+            experiment = open_experiment(folder, require_calibration=require_calibration)
+            entries.append(ArchiveEntry(folder, experiment, None))
+        except (FragtrackError, OSError) as exc:
+            error = exc if isinstance(exc, FragtrackError) else ArchiveError(str(exc), path=folder)
+            entries.append(ArchiveEntry(folder, None, error))
+    by_id: dict[str, list[int]] = {}
+    for index, entry in enumerate(entries):
+        if entry.experiment is not None:
+            by_id.setdefault(entry.experiment.experiment_id, []).append(index)
+    for experiment_id, indices in by_id.items():
+        if len(indices) < 2:
+            continue
+        folders = [str(entries[index].folder) for index in indices]
+        for index in indices:
+            entries[index] = ArchiveEntry(
+                entries[index].folder,
+                None,
+                ArchiveError(
+                    f"id {experiment_id!r} is used by several experiments: {folders}",
+                    path=entries[index].folder / EXPERIMENT_FILE,
+                    field="id",
+                    expected="an id unique in the archive",
+                ),
+            )
+    return entries
