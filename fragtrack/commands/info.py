@@ -1,0 +1,159 @@
+"""``fragtrack info PATH [--json]``: what a frame source, an experiment or an archive holds."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from fragtrack.errors import ArchiveError
+from fragtrack.io.archive import open_archive, open_experiment
+from fragtrack.io.experiment_spec import EXPERIMENT_FILE
+from fragtrack.io.frames import IMAGE_SUFFIXES, open_frame_source
+
+NAME = "info"
+HELP = (
+    "print what a frame source (image folder, .mraw/.cihx/.cih, video), an experiment or an "
+    "archive holds"
+)
+EXIT_BROKEN = 2
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "path", type=Path, help="frame folder, .mraw/.cihx/.cih, video, experiment or archive"
+    )
+    parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
+
+
+def _holds_images(folder: Path) -> bool:
+    return any(
+        entry.suffix.lower() in IMAGE_SUFFIXES and not entry.name.startswith(".")
+        for entry in folder.iterdir()
+    )
+
+
+def describe_path(path: Path) -> dict[str, Any]:
+    """The summary of whatever ``path`` is (a frame source, an experiment or an archive).
+
+    Experiments are opened without requiring a calibration: ``calibrated`` says whether they
+    have one. In an archive, an experiment that cannot be opened is listed with its error.
+    """
+    if (path.is_file() and path.name == EXPERIMENT_FILE) or (path / EXPERIMENT_FILE).is_file():
+        return open_experiment(path, require_calibration=False).describe()
+    if path.is_file() or not path.exists():
+        return open_frame_source(path).describe()
+    if _holds_images(path):
+        return open_frame_source(path).describe()
+    entries = open_archive(path, require_calibration=False)
+    if not entries:
+        raise ArchiveError(
+            "is neither a frame source nor an experiment, and holds no experiment",
+            path=path,
+            expected=f"image files, a folder with {EXPERIMENT_FILE}, or an archive of them",
+        )
+    experiments = [
+        entry.experiment.describe()
+        if entry.experiment is not None
+        else {"kind": "experiment", "path": str(entry.folder), "error": str(entry.error)}
+        for entry in entries
+    ]
+    return {"kind": "archive", "path": str(path), "experiments": experiments}
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _table(rows: list[list[str]]) -> list[str]:
+    widths = [max(len(row[column]) for row in rows) for column in range(len(rows[0]))]
+    return [
+        "  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)).rstrip()
+        for row in rows
+    ]
+
+
+_SOURCE_FIELDS = (
+    "kind",
+    "path",
+    "header",
+    "frames",
+    "first_frame",
+    "last_frame",
+    "width",
+    "height",
+    "bit_depth",
+    "stored_bit_depth",
+    "dtype",
+    "fps",
+    "exposure_s",
+    "camera",
+    "recorded_frames",
+    "first_file",
+    "last_file",
+)
+_CAMERA_COLUMNS = ("id", "kind", "frames", "width", "height", "bit_depth", "stored_bit_depth")
+
+
+def _source_lines(summary: dict[str, Any]) -> list[str]:
+    rows = [[f"{key}:", _fmt(summary[key])] for key in _SOURCE_FIELDS if key in summary]
+    return _table(rows)
+
+
+def _experiment_lines(summary: dict[str, Any]) -> list[str]:
+    if "error" in summary:
+        return [f"experiment {summary['path']}: ERROR {summary['error']}"]
+    first, last = summary["frame_range"]
+    lines = [
+        f"experiment {summary['id']}  ({summary['path']})",
+        f"  fps {_fmt(summary['fps'])}, exposure {_fmt(summary['exposure_s'])} s, density "
+        f"{_fmt(summary['density_g_cm3'])} g/cm3, frames {first} … {last} ({summary['frames']})",
+        f"  calibrated: {'yes' if summary['calibrated'] else 'no'}"
+        + (f" ({summary['calibration']})" if summary["calibration"] else ""),
+    ]
+    if summary["notes"]:
+        lines.append(f"  notes: {summary['notes']}")
+    rows = [[*_CAMERA_COLUMNS, "background", "board", "spheres", "path"]]
+    for camera in summary["cameras"]:
+        rows.append(
+            [_fmt(camera[key]) for key in _CAMERA_COLUMNS]
+            + [
+                _fmt(camera["background_frames"]),
+                _fmt(camera["board_images"]),
+                _fmt(camera["sphere_images"]),
+                camera["path"],
+            ]
+        )
+    lines += ["  " + line for line in _table(rows)]
+    if summary["ground_truth"]:
+        lines.append(f"  ground truth: {summary['ground_truth']}")
+    return lines
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The human-readable form of :func:`describe_path`'s summary."""
+    if summary["kind"] == "archive":
+        lines = [f"archive {summary['path']}: {len(summary['experiments'])} experiment(s)"]
+        for experiment in summary["experiments"]:
+            lines += _experiment_lines(experiment)
+        return "\n".join(lines)
+    if summary["kind"] == "experiment":
+        return "\n".join(_experiment_lines(summary))
+    return "\n".join(_source_lines(summary))
+
+
+def run(args: argparse.Namespace) -> int:
+    summary = describe_path(Path(args.path))
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(format_summary(summary))
+    broken = summary["kind"] == "archive" and any(
+        "error" in experiment for experiment in summary["experiments"]
+    )
+    return EXIT_BROKEN if broken else 0
