@@ -1,0 +1,351 @@
+"""Fragment detection by background subtraction.
+
+A background model (per-pixel median of background frames, or of the first frames of the
+recording) and a robust estimate of the sensor noise give a threshold of ``k`` noise sigmas
+(at least a minimum contrast). Pixels that differ from the background by more than the
+threshold (darker, brighter or either: the polarity) are cleaned by a morphological opening
+and closing and grouped into 8-connected components. Each component becomes a detection with a
+sub-pixel contour (:mod:`fragtrack.segmentation.contours`) from which its area and centroid are
+measured.
+
+Frames stay in their recorded bit depth (uint8 or uint16 holding 8 to 16 significant bits); the
+whole-frame work is integer OpenCV arithmetic, only the pixels around each component are
+converted to floating point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import pandas as pd
+
+from fragtrack.config import SegmentationConfig
+from fragtrack.errors import InputError
+from fragtrack.schema import DETECTIONS, from_records
+from fragtrack.segmentation.contours import outer_contour
+
+METHOD = "background"
+_MAD_TO_SIGMA = 1.4826
+_ROI_PAD_PX = 3
+_SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16))
+
+
+@dataclass(frozen=True, eq=False)
+class BackgroundModel:
+    """The static background of one camera and its noise.
+
+    Parameters
+    ----------
+    background : (H, W) float32 ndarray
+        Per-pixel median of the background stack (DN).
+    background_dn : (H, W) ndarray
+        The same rounded to the recorded dtype, for integer differences.
+    noise_sigma_dn : float
+        Robust standard deviation of the sensor noise (DN).
+    bit_depth : int
+        Significant bits of the recording; full scale is ``2**bit_depth − 1``.
+    n_frames : int
+        Frames in the stack the model was built from.
+    """
+
+    background: np.ndarray
+    background_dn: np.ndarray
+    noise_sigma_dn: float
+    bit_depth: int
+    n_frames: int
+
+    @property
+    def full_scale(self) -> int:
+        return 2**self.bit_depth - 1
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.background.shape  # type: ignore[return-value]
+
+
+def _check_stack(frames: np.ndarray, name: str, *, allow_empty: bool = False) -> np.ndarray:
+    stack = np.asarray(frames)
+    if stack.ndim == 2:
+        stack = stack[None]
+    if stack.ndim != 3 or (stack.shape[0] == 0 and not allow_empty):
+        raise InputError(f"has shape {stack.shape}", field=name, expected="shape (N, H, W), N ≥ 1")
+    if stack.dtype not in _SUPPORTED_DTYPES:
+        raise InputError(f"has dtype {stack.dtype}", field=name, expected="uint8 or uint16")
+    return stack
+
+
+def estimate_noise_sigma(frames: np.ndarray) -> float:
+    """Robust sensor-noise sigma (DN) of a stack of frames of a static scene.
+
+    With two or more frames, the noise is the MAD of the differences of consecutive frames
+    divided by √2 (unbiased for white noise whatever the scene, robust to the few pixels where
+    something moved). With a single frame, the differences of horizontally neighbouring pixels
+    are used instead (biased upwards by image structure; the MAD keeps edges from dominating).
+
+    Parameters
+    ----------
+    frames : (N, H, W) or (H, W) uint8/uint16 ndarray
+
+    Returns
+    -------
+    float
+        Sigma in DN; at least 0.5 (the quantization of an integer recording, so that a
+        noise-free rendering still gets a finite threshold).
+    """
+    stack = _check_stack(frames, "frames").astype(np.int32)
+    diffs = np.diff(stack, axis=0) if len(stack) >= 2 else np.diff(stack[0], axis=1)
+    diffs = diffs.ravel()
+    if diffs.size > 4_000_000:
+        diffs = diffs[:: diffs.size // 4_000_000 + 1]
+    mad = _grouped_median(np.abs(diffs))
+    return max(_MAD_TO_SIGMA * mad / np.sqrt(2.0), 0.5)
+
+
+def _grouped_median(values: np.ndarray) -> float:
+    """Median of non-negative integers read as rounded continuous values.
+
+    The plain median of integer data is itself an integer, biased by up to half a unit
+    (3 % for a MAD of 15 DN); interpolating within the bin that holds the middle rank
+    removes that. Bin k ≥ 1 stands for [k − ½, k + ½), bin 0 for [0, ½) (folded |d|).
+    """
+    counts = np.bincount(values)
+    cumulative = np.cumsum(counts)
+    half = values.size / 2.0
+    k = int(np.searchsorted(cumulative, half))
+    below = float(cumulative[k - 1]) if k > 0 else 0.0
+    lower, width = (0.0, 0.5) if k == 0 else (k - 0.5, 1.0)
+    return lower + width * (half - below) / counts[k]
+
+
+def build_background(frames: np.ndarray, *, bit_depth: int | None = None) -> BackgroundModel:
+    """Background model from background frames or the first frames of a recording.
+
+    Parameters
+    ----------
+    frames : (N, H, W) or (H, W) uint8/uint16 ndarray
+        Frames of the empty scene, or frames in which fragments move (the per-pixel median
+        ignores a fragment that covers a pixel in fewer than half of them).
+    bit_depth : int, optional
+        Significant bits of the recording (8 for uint8; default for uint16: the smallest of 10,
+        12, 14, 16 that holds the largest value).
+
+    Returns
+    -------
+    BackgroundModel
+    """
+    stack = _check_stack(frames, "frames")
+    if bit_depth is None:
+        if stack.dtype == np.uint8:
+            bit_depth = 8
+        else:
+            top = int(stack.max())
+            bit_depth = next(b for b in (10, 12, 14, 16) if top < 2**b)
+    if not 1 <= bit_depth <= 8 * stack.dtype.itemsize:
+        raise InputError(
+            f"is {bit_depth} for {stack.dtype} frames",
+            field="bit_depth",
+            expected=f"1..{8 * stack.dtype.itemsize}",
+        )
+    background = np.median(stack, axis=0).astype(np.float32)
+    background_dn = np.rint(background).astype(stack.dtype)
+    background.setflags(write=False)
+    background_dn.setflags(write=False)
+    return BackgroundModel(
+        background=background,
+        background_dn=background_dn,
+        noise_sigma_dn=estimate_noise_sigma(stack),
+        bit_depth=int(bit_depth),
+        n_frames=len(stack),
+    )
+
+
+def threshold_dn(model: BackgroundModel, config: SegmentationConfig) -> float:
+    """Foreground threshold in DN: ``max(k σ, min_contrast × full scale)``."""
+    return max(config.k_sigma * model.noise_sigma_dn, config.min_contrast * model.full_scale)
+
+
+def _kernel(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def foreground_mask(
+    frame: np.ndarray, model: BackgroundModel, config: SegmentationConfig
+) -> np.ndarray:
+    """(H, W) uint8 mask (0/1) of the pixels that differ from the background, cleaned."""
+    if config.polarity == "dark":
+        diff = cv2.subtract(model.background_dn, frame)
+    elif config.polarity == "bright":
+        diff = cv2.subtract(frame, model.background_dn)
+    else:
+        diff = cv2.absdiff(frame, model.background_dn)
+    mask = np.greater(diff, threshold_dn(model, config)).view(np.uint8)
+    if config.opening_radius_px > 0:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _kernel(config.opening_radius_px))
+    if config.closing_radius_px > 0:
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _kernel(config.closing_radius_px))
+    return mask
+
+
+_DILATE = np.ones((3, 3), np.uint8)
+
+
+def _measure_component(
+    frame: np.ndarray,
+    model: BackgroundModel,
+    labels: np.ndarray,
+    label: int,
+    stat: np.ndarray,
+    config: SegmentationConfig,
+) -> dict[str, object]:
+    height, width = frame.shape
+    x0, y0, w, h, count = (int(s) for s in stat)
+    rx0, ry0 = max(x0 - _ROI_PAD_PX, 0), max(y0 - _ROI_PAD_PX, 0)
+    rx1, ry1 = min(x0 + w + _ROI_PAD_PX, width), min(y0 + h + _ROI_PAD_PX, height)
+    labels_roi = labels[ry0:ry1, rx0:rx1]
+    component = (labels_roi == label).view(np.uint8)
+    inside = component.astype(bool)
+    # The component and a 2 px ring of background around it (never another component).
+    region = cv2.dilate(component, _DILATE, iterations=2).astype(bool) & (
+        inside | (labels_roi == 0)
+    )
+    signed = frame[ry0:ry1, rx0:rx1].astype(np.float32) - model.background[ry0:ry1, rx0:rx1]
+    if config.polarity == "dark":
+        diff = -signed
+    elif config.polarity == "bright":
+        diff = signed
+    else:
+        # Either polarity: |difference| on the component, which may be partly darker and
+        # partly brighter; outside it the difference with the component's dominant sign, so
+        # that the noise of the background ring stays zero-mean in the moments below.
+        dominant = 1.0 if float(np.median(signed[inside])) >= 0 else -1.0
+        diff = np.where(inside, np.abs(signed), dominant * signed)
+    # The fragment's own contrast: the median over its core (the component less its rim), so
+    # that edge pixels, which are partly background, do not pull it down.
+    core = cv2.erode(component, _DILATE).astype(bool)
+    level = float(np.median(diff[core])) if core.any() else float(diff[inside].max())
+    contour = None
+    area = 0.0
+    if level > 0:
+        coverage = np.where(region, diff / level, 0.0)
+        contour = outer_contour(np.clip(coverage, 0.0, 1.0), config.contour_level)
+        # Area and centroid are the moments of the coverage estimate: the core counts as
+        # covered, the rim and the ring with their unclipped difference / level (zero-mean
+        # noise stays unbiased). Exact for a silhouette of uniform contrast, where the
+        # polygon of the iso-line, cutting convex edge pixels, comes out slightly small.
+        coverage[core] = 1.0
+        area = float(coverage.sum())
+    if area > 0:
+        rows, cols = np.indices(coverage.shape)
+        u = float((coverage * cols).sum() / area) + rx0
+        v = float((coverage * rows).sum() / area) + ry0
+    else:
+        rows, cols = np.nonzero(inside)
+        area, u, v = float(count), float(cols.mean() + rx0), float(rows.mean() + ry0)
+    if contour is not None and len(contour) >= 3:
+        contour = contour + np.array([rx0, ry0], dtype=np.float64)
+    else:
+        contour = np.empty((0, 2))
+    contrast = float(signed[inside].mean())
+    return {
+        "u_px": float(u),
+        "v_px": float(v),
+        "area_px": float(area),
+        "pixel_count": count,
+        "bbox_u0": x0,
+        "bbox_v0": y0,
+        "bbox_u1": x0 + w - 1,
+        "bbox_v1": y0 + h - 1,
+        "mean_intensity": float(frame[ry0:ry1, rx0:rx1][inside].mean()),
+        "contrast": contrast,
+        "touches_border": bool(x0 == 0 or y0 == 0 or x0 + w == width or y0 + h == height),
+        "method": METHOD,
+        "score": abs(contrast) / model.noise_sigma_dn,
+        "contour_uv_px": contour.ravel().tolist(),
+    }
+
+
+def segment_frame(
+    frame: np.ndarray, model: BackgroundModel, config: SegmentationConfig
+) -> list[dict[str, object]]:
+    """Detections of one (H, W) frame as row mappings (without the identifying columns)."""
+    mask = foreground_mask(frame, model, config)
+    n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(
+        mask, connectivity=8, ltype=cv2.CV_32S
+    )
+    rows = []
+    for label in range(1, n_labels):
+        if stats[label, cv2.CC_STAT_AREA] < config.min_pixels:
+            continue
+        rows.append(_measure_component(frame, model, labels, label, stats[label], config))
+    return rows
+
+
+def segment_frames(
+    frames: np.ndarray,
+    frame_numbers: np.ndarray | list[int],
+    background_model: BackgroundModel,
+    config: SegmentationConfig,
+    *,
+    camera_id: str,
+    experiment_id: str,
+    fps: float,
+) -> pd.DataFrame:
+    """Detect the fragments in a chunk of frames of one camera.
+
+    Parameters
+    ----------
+    frames : (N, H, W) uint8/uint16 ndarray
+        Consecutive or scattered frames of one camera, in their recorded bit depth.
+    frame_numbers : (N,) array_like of int
+        The recording's frame number of each frame.
+    background_model : BackgroundModel
+        From :func:`build_background`, with the frames' shape and dtype.
+    config : SegmentationConfig
+    camera_id, experiment_id : str
+        Written into every row.
+    fps : float
+        Frame rate; ``t_s = frame / fps``.
+
+    Returns
+    -------
+    pandas.DataFrame
+        The :data:`fragtrack.schema.DETECTIONS` table, ordered by frame and, within a frame,
+        by the component's first pixel in raster order; ``detection_id`` counts from 0 in
+        every frame.
+    """
+    stack = _check_stack(frames, "frames", allow_empty=True)
+    numbers = np.asarray(frame_numbers, dtype=np.int64 if len(frame_numbers) == 0 else None)
+    if numbers.shape != (len(stack),) or not np.issubdtype(numbers.dtype, np.integer):
+        raise InputError(
+            f"has shape {numbers.shape} and dtype {numbers.dtype}",
+            field="frame_numbers",
+            expected=f"{len(stack)} integers",
+        )
+    if stack.shape[1:] != background_model.shape:
+        raise InputError(
+            f"frames are {stack.shape[1:]}",
+            field="frames",
+            expected=f"the background's shape {background_model.shape}",
+        )
+    if stack.dtype != background_model.background_dn.dtype:
+        raise InputError(
+            f"has dtype {stack.dtype}",
+            field="frames",
+            expected=f"the background's dtype {background_model.background_dn.dtype}",
+        )
+    if not fps > 0:
+        raise InputError(f"is {fps}", field="fps", expected="a positive frame rate")
+    records: list[dict[str, object]] = []
+    for frame, number in zip(stack, numbers, strict=True):
+        for index, row in enumerate(segment_frame(frame, background_model, config)):
+            row.update(
+                experiment_id=experiment_id,
+                camera_id=camera_id,
+                frame=int(number),
+                t_s=int(number) / fps,
+                detection_id=index,
+            )
+            records.append(row)
+    return from_records(records, DETECTIONS)
