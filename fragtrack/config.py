@@ -45,6 +45,12 @@ class SynthConfig:
     volume_range_mm3: tuple[float, float] = (100.0, 20_000.0)
     density_range_g_cm3: tuple[float, float] = (2.3, 2.8)
     speed_range_m_s: tuple[float, float] = (0.5, 5.0)
+    working_distance_mm: float = 300.0
+    """Distance from camera 0 to the point both cameras look at."""
+    field_of_view_mm: float = 120.0
+    """Field of view across the image at the working distance (sets the focal length)."""
+    workers: int = 1
+    """Processes rendering frames in parallel (``fragtrack synth --workers``)."""
 
 
 @dataclass(frozen=True)
