@@ -248,13 +248,15 @@ def read_image_file(path: Path) -> np.ndarray:
         Naming ``path`` when it cannot be decoded or holds another pixel type.
     """
     try:
-        if path.suffix.lower() in TIFF_SUFFIXES:
+        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if raw is not None:
+            image = to_grey(raw, rgb=False)
+        elif path.suffix.lower() in TIFF_SUFFIXES:
+            # OpenCV's libtiff reads most TIFFs (LZW and deflate included); tifffile reads
+            # some that it does not (its first page), without codecs that need imagecodecs.
             image = to_grey(np.asarray(tifffile.imread(path, key=0)), rgb=True)
         else:
-            raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-            if raw is None:
-                raise ValueError("OpenCV cannot decode it")
-            image = to_grey(raw, rgb=False)
+            raise ValueError("OpenCV cannot decode it")
     except (OSError, ValueError, tifffile.TiffFileError) as exc:
         raise FrameReadError(f"cannot be read: {exc}", path=path) from exc
     if image.dtype not in (np.uint8, np.uint16):

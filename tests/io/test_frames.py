@@ -171,19 +171,22 @@ def test_mraw_errors_name_the_file(tmp_path: Path, shared_data: Path) -> None:
 
 def test_image_folder_8_and_16_bit_png_and_tiff(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
+    # TIFF from tifffile (uncompressed) and from OpenCV (LZW, which tifffile alone cannot decode)
     cases = {
-        "png8": (".png", np.uint8, 8),
-        "png16": (".png", np.uint16, 16),
-        "tif8": (".tif", np.uint8, 8),
-        "tiff16": (".tiff", np.uint16, 16),
+        "png8": (".png", np.uint8, 8, "cv2"),
+        "png16": (".png", np.uint16, 16, "cv2"),
+        "tif8": (".tif", np.uint8, 8, "tifffile"),
+        "tiff16": (".tiff", np.uint16, 16, "tifffile"),
+        "tif8-lzw": (".tif", np.uint8, 8, "cv2"),
+        "tif16-lzw": (".tif", np.uint16, 16, "cv2"),
     }
-    for name, (suffix, dtype, bits) in cases.items():
+    for name, (suffix, dtype, bits, writer) in cases.items():
         folder = tmp_path / name
         folder.mkdir()
         images = rng.integers(0, np.iinfo(dtype).max + 1, size=(4, 9, 13), dtype=dtype)
         for index, image in enumerate(images):
             file = folder / f"shot3_frame_{index + 20:05d}{suffix}"
-            if suffix == ".png":
+            if writer == "cv2":
                 write_frame(file, image)
             else:
                 tifffile.imwrite(file, image)
