@@ -129,6 +129,28 @@ class MotionConfig:
 
 
 @dataclass(frozen=True)
+class OrchestrationConfig:
+    """How the Prefect flows (``flows/``) run the stages; the library itself ignores it."""
+
+    max_concurrent_experiments: int = 4
+    """Experiments of an archive run at the same time."""
+    retries: int = 3
+    """Retries of a task after a transient I/O error of the store."""
+    retry_backoff_s: float = 2.0
+    """First retry delay; each further retry waits twice as long."""
+    frame_chunk: int = 100
+    """Frames per segmentation task (tasks are chunks, never single frames)."""
+    digest_mode: Literal["stat", "head", "content"] = "stat"
+    """How frame sources are digested for cache keys (see fragtrack.io.manifest)."""
+    task_runner: Literal["threads", "dask"] = "threads"
+    """Task runner of an experiment: threads in the flow's process, or a Dask cluster."""
+    dask_address: str = ""
+    """Address of a running Dask scheduler; empty starts a local cluster."""
+    dask_workers: int = 2
+    """Worker processes of the local Dask cluster when no address is given."""
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """All stage settings of one run. Stages add their sections here as they land."""
 
@@ -137,6 +159,7 @@ class PipelineConfig:
     stereo: StereoConfig = field(default_factory=StereoConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
+    orchestration: OrchestrationConfig = field(default_factory=OrchestrationConfig)
 
 
 def _check_value(value: Any, annotation: Any, key: str, source: str) -> Any:
