@@ -275,9 +275,12 @@ def _decode(grey: np.ndarray) -> int:
     return sum(1 << bit for bit, mean in enumerate(means) if mean > 128)
 
 
-def test_video_random_access(tmp_path: Path) -> None:
-    path = tmp_path / "clip.avi"
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (96, 48))
+# MJPG has only key frames; mp4v (MPEG-4 part 2) has predicted frames, so a seek must decode
+# from the previous key frame: both must land on the exact frame asked for.
+@pytest.mark.parametrize(("fourcc", "suffix"), [("MJPG", ".avi"), ("mp4v", ".mp4")])
+def test_video_random_access(tmp_path: Path, fourcc: str, suffix: str) -> None:
+    path = tmp_path / f"clip{suffix}"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*fourcc), 25.0, (96, 48))
     assert writer.isOpened()
     for number in range(40):
         writer.write(_encode(number * 5 + 1))  # distinct codes, never 0
@@ -294,6 +297,6 @@ def test_video_random_access(tmp_path: Path) -> None:
     chunks = list(source.iter_chunks(chunk_size=16, first=1030, last=1039))
     assert [list(numbers) for numbers, _ in chunks] == [list(range(1030, 1040))]
     assert [_decode(image) for image in chunks[0][1]] == [n * 5 + 1 for n in range(30, 40)]
-    with pytest.raises(FrameReadError, match=r"clip.avi.*frame 1040 is not in the recording"):
+    with pytest.raises(FrameReadError, match=rf"clip{suffix}.*frame 1040 is not in the recording"):
         source.read(1040)
     source.close()
