@@ -36,6 +36,7 @@ from fragtrack.io.yamlfile import read_yaml_mapping, write_yaml
 from fragtrack.records import Camera, Rig
 
 PNG_COMPRESSION = 1
+PNG_STRATEGY = cv2.IMWRITE_PNG_STRATEGY_RLE
 WRITABLE_FRAME_SUFFIXES = (".png", ".tif", ".tiff")
 
 
@@ -123,7 +124,8 @@ def write_frame(path: str | os.PathLike[str], image: np.ndarray) -> Path:
     Parameters
     ----------
     path : path
-        Target file, ending in ``.png`` (compression level 1, fast) or ``.tif``/``.tiff``.
+        Target file, ending in ``.png`` (zlib level 1, run-length strategy: fast) or
+        ``.tif``/``.tiff`` (OpenCV's default, LZW).
     image : (H, W) ndarray of uint8 or uint16
         The frame; uint8 gives an 8-bit file, uint16 a 16-bit one.
 
@@ -155,7 +157,14 @@ def write_frame(path: str | os.PathLike[str], image: np.ndarray) -> Path:
             field="image",
             expected="a (H, W) uint8 or uint16 array",
         )
-    params = [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION] if suffix == ".png" else []
+    # zlib level 1 with the run-length strategy: on noisy 16-bit frames 1.5x faster than the
+    # default strategy and 4 % smaller; flat images (masks) still shrink to a few kB
+    # (benchmarks/bench_frame_io.py, RESULTS.md).
+    params = (
+        [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION, cv2.IMWRITE_PNG_STRATEGY, PNG_STRATEGY]
+        if suffix == ".png"
+        else []
+    )
     with atomic_path(path) as tmp:
         if not cv2.imwrite(str(tmp), np.ascontiguousarray(image), params):
             raise ArchiveError("could not be written", path=path, field="image")
