@@ -352,7 +352,8 @@ def _rewrap(exc: InputError, yaml_path: Path, key: str) -> InputError:
 
 
 def _resolve(folder: Path, relative: str) -> Path:
-    return (folder / relative).resolve() if not Path(relative).is_absolute() else Path(relative)
+    """``relative`` below ``folder`` (or as given when absolute), normalised, links kept."""
+    return Path(os.path.normpath(folder / relative))
 
 
 def _open_source(
@@ -579,7 +580,13 @@ def _calibration(
 
 def _yaml_path(path: str | os.PathLike[str]) -> Path:
     path = Path(path)
-    if path.is_file() and path.name == EXPERIMENT_FILE:
+    if path.is_file():
+        if path.name != EXPERIMENT_FILE:
+            raise ArchiveError(
+                "is a file but not an experiment description",
+                path=path,
+                expected=f"an experiment folder or its {EXPERIMENT_FILE}",
+            )
         return path
     if not path.is_dir():
         raise ArchiveError("experiment folder not found", path=path)

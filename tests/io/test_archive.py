@@ -487,6 +487,7 @@ def test_mraw_camera_and_its_frame_rate(tmp_path: Path, shared_data: Path) -> No
 
     reference, _ = pyMRAW.load_video(str(recording / "beam.cihx"))
     np.testing.assert_array_equal(experiment.read_frame("cam0", 3), reference[3])
+    assert source.path == folder.resolve() / "cameras" / "cam0" / "beam.mraw"  # link kept
     _expect(folder, lambda d: d.update(fps=12500), ArchiveError, "fps", "header of")
 
 
@@ -525,6 +526,9 @@ def test_experiment_folder_errors(tmp_path: Path) -> None:
         open_experiment(tmp_path / "absent")
     with pytest.raises(ArchiveError, match=r"holds no experiment\.yaml"):
         open_experiment(tmp_path)
+    (tmp_path / "notes.yaml").write_text("id: x\n")
+    with pytest.raises(ArchiveError, match=r"notes.yaml: is a file but not an experiment"):
+        open_experiment(tmp_path / "notes.yaml")
     (tmp_path / "experiment.yaml").write_text("- a list\n")
     with pytest.raises(ArchiveError, match=r"experiment.yaml: top level is list"):
         open_experiment(tmp_path)
