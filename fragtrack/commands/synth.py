@@ -1,0 +1,63 @@
+"""``fragtrack synth OUT``: write an archive of synthetic experiments with ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from fragtrack.config import SynthConfig
+from fragtrack.synth.archive import synthesize_archive
+from fragtrack.synth.motion import SCENARIOS
+
+NAME = "synth"
+HELP = "write synthetic experiments (frames, calibration, targets and ground truth) to OUT"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    defaults = SynthConfig()
+    parser.add_argument("out", type=Path, help="archive folder to write")
+    parser.add_argument("--experiments", type=int, default=defaults.experiments)
+    parser.add_argument("--fragments", type=int, default=defaults.fragments)
+    parser.add_argument("--scenario", choices=SCENARIOS, default=defaults.scenario)
+    parser.add_argument("--frames", type=int, default=defaults.frames)
+    parser.add_argument("--size", type=int, default=defaults.size_px, help="image size, px")
+    parser.add_argument("--cameras", type=int, choices=(1, 2), default=defaults.cameras)
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--bit-depth", type=int, choices=(8, 12, 16), default=defaults.bit_depth)
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=defaults.workers,
+        help="processes rendering frames (results do not depend on it)",
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def config_from_args(args: argparse.Namespace) -> SynthConfig:
+    """The :class:`SynthConfig` of the command-line arguments."""
+    return dataclasses.replace(
+        SynthConfig(),
+        experiments=args.experiments,
+        fragments=args.fragments,
+        scenario=args.scenario,
+        frames=args.frames,
+        size_px=args.size,
+        cameras=args.cameras,
+        seed=args.seed,
+        bit_depth=args.bit_depth,
+        workers=args.workers,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    total = config.experiments * config.cameras * config.frames
+    with tqdm(total=total, unit="frame", file=sys.stderr, disable=args.quiet, desc="synth") as bar:
+        folders = synthesize_archive(args.out, config, progress=bar.update)
+    for folder in folders:
+        print(folder)
+    return 0

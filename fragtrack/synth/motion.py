@@ -1,0 +1,209 @@
+"""Fragment motion: ballistic flight under gravity with a constant spin.
+
+The centre of mass follows ``p(t) = p0 + v0 t + ½ g t²`` with ``g`` = :data:`GRAVITY_RIG_MM_S2`
+(+Y of the rig frame); the orientation turns at a constant angular velocity ``ω`` (rig frame):
+``R(t) = exp([ω]ₓ t) R0``. Air drag is neglected (a 0.25 g fragment at 5 m/s loses ~0.6 % of
+its speed in the 40 ms of a 500-frame recording).
+
+Trajectories are planned so that every fragment passes through the working volume in the
+middle of the common field of view at a drawn time; fast fragments enter and leave the view
+during the recording. Spin by scenario: ``clean`` none, ``overlap``/``shadow``/``dust`` slow
+(1–5 rad/s), ``rotating`` fast (100–300 rad/s: 4–12 rad, i.e. 0.6–1.9 turns, in 500 frames at
+12,500 fps; 0.5–1.4° per frame). Fragments never interpenetrate: the bounding spheres of any
+two stay apart for the whole recording.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fragtrack.errors import GeometryError, InputError
+from fragtrack.records import Rig
+from fragtrack.synth.rig import GRAVITY_RIG_MM_S2, rotation_about
+from fragtrack.synth.shapes import random_rotation
+
+SPIN_RANGES_RAD_S: dict[str, tuple[float, float]] = {
+    "clean": (0.0, 0.0),
+    "overlap": (1.0, 5.0),
+    "shadow": (1.0, 5.0),
+    "dust": (1.0, 5.0),
+    "rotating": (100.0, 300.0),
+}
+SCENARIOS = tuple(SPIN_RANGES_RAD_S)
+_CLEARANCE_MM = 1.0
+_MAX_TRIES = 200
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """Ballistic motion of one fragment's centre of mass with a constant spin.
+
+    Attributes
+    ----------
+    position0_mm : (3,) ndarray
+        Centre of mass at ``t = 0`` (rig frame).
+    velocity0_mm_s : (3,) ndarray
+        Its velocity at ``t = 0``.
+    rotation0 : (3, 3) ndarray
+        ``rig_from_object`` rotation at ``t = 0``.
+    omega_rad_s : (3,) ndarray
+        Constant angular velocity in the rig frame.
+    gravity_mm_s2 : (3,) ndarray
+        Acceleration of the centre of mass.
+    """
+
+    position0_mm: np.ndarray
+    velocity0_mm_s: np.ndarray
+    rotation0: np.ndarray
+    omega_rad_s: np.ndarray
+    gravity_mm_s2: np.ndarray
+
+    @property
+    def spin_rad_s(self) -> float:
+        return float(np.linalg.norm(self.omega_rad_s))
+
+    def position(self, t_s: np.ndarray) -> np.ndarray:
+        """(N, 3) centre of mass at the (N,) times ``t_s``."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))[:, None]
+        return self.position0_mm + self.velocity0_mm_s * t + 0.5 * self.gravity_mm_s2 * t * t
+
+    def velocity(self, t_s: np.ndarray) -> np.ndarray:
+        """(N, 3) velocity of the centre of mass at the (N,) times ``t_s``."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))[:, None]
+        return self.velocity0_mm_s + self.gravity_mm_s2 * t
+
+    def rotation(self, t_s: float) -> np.ndarray:
+        """(3, 3) ``rig_from_object`` rotation at time ``t_s``."""
+        spin = self.spin_rad_s
+        if spin == 0.0:
+            return self.rotation0.copy()
+        return rotation_about(self.omega_rad_s, spin * float(t_s)) @ self.rotation0
+
+    def rig_from_object(self, t_s: float) -> np.ndarray:
+        """(4, 4) pose of the fragment at time ``t_s``."""
+        matrix = np.eye(4)
+        matrix[:3, :3] = self.rotation(t_s)
+        matrix[:3, 3] = self.position(np.array([t_s]))[0]
+        return matrix
+
+
+def _direction(rng: np.random.Generator, max_angle_deg: float) -> np.ndarray:
+    """A unit vector within ``max_angle_deg`` of +Y (downwards, as after an impact from above)."""
+    cos_max = np.cos(np.deg2rad(max_angle_deg))
+    cos_theta = rng.uniform(cos_max, 1.0)
+    sin_theta = np.sqrt(1.0 - cos_theta**2)
+    azimuth = rng.uniform(0.0, 2.0 * np.pi)
+    return np.array([sin_theta * np.cos(azimuth), cos_theta, sin_theta * np.sin(azimuth)])
+
+
+def _min_distance(a: Trajectory, b: Trajectory, duration_s: float) -> float:
+    """Closest approach of two centres over ``[0, duration_s]`` (same gravity: linear)."""
+    offset = a.position0_mm - b.position0_mm
+    relative = a.velocity0_mm_s - b.velocity0_mm_s
+    speed2 = float(relative @ relative)
+    t = 0.0 if speed2 == 0.0 else float(np.clip(-(offset @ relative) / speed2, 0.0, duration_s))
+    return float(np.linalg.norm(offset + relative * t))
+
+
+def plan_trajectories(
+    rng: np.random.Generator,
+    rig: Rig,
+    radii_mm: list[float],
+    *,
+    scenario: str,
+    duration_s: float,
+    working_point_mm: np.ndarray,
+    speed_range_m_s: tuple[float, float] = (0.5, 5.0),
+    working_half_size_mm: float = 35.0,
+) -> list[Trajectory]:
+    """Plan one trajectory per fragment.
+
+    Each fragment passes through a point drawn in a cube of ``±working_half_size_mm`` around
+    the working point at a time drawn in the middle 70 % of the recording, moving in a direction
+    within 60° of gravity at a speed drawn uniformly in ``speed_range_m_s``. In ``overlap``,
+    fragments are paired: the second of a pair crosses the first's line of sight of one camera
+    (alternating cameras between pairs) at the same time, just in front of or behind it, with
+    the same velocity component along that line, so that their silhouettes overlap in that view
+    while they stay apart in space. In ``rotating`` the speeds are kept below 1.5 m/s so that
+    the fragments stay in view for most of the recording.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    rig : Rig
+        The cameras (their viewing directions define the overlaps).
+    radii_mm : list of float
+        Bounding radius of each fragment.
+    scenario : str
+        One of :data:`SCENARIOS`.
+    duration_s : float
+        Length of the recording (frames / fps).
+    working_point_mm : (3,) ndarray
+        Centre of the working volume, rig frame.
+    speed_range_m_s : (float, float)
+        Range of initial speeds.
+    working_half_size_mm : float
+        Half size of the cube the fragments pass through.
+
+    Returns
+    -------
+    list of Trajectory
+    """
+    if scenario not in SPIN_RANGES_RAD_S:
+        raise InputError(f"is {scenario!r}", field="scenario", expected=str(list(SCENARIOS)))
+    if not duration_s > 0:
+        raise InputError(f"is {duration_s}", field="duration_s", expected="a positive duration")
+    low, high = speed_range_m_s
+    if not 0 < low <= high:
+        raise InputError(f"is {speed_range_m_s}", field="speed_range_m_s", expected="0 < lo ≤ hi")
+    if scenario == "rotating":
+        high = max(low, min(high, 1.5))
+    spin_low, spin_high = SPIN_RANGES_RAD_S[scenario]
+    centre = np.asarray(working_point_mm, dtype=np.float64)
+    planned: list[Trajectory] = []
+    for index, radius in enumerate(radii_mm):
+        for _ in range(_MAX_TRIES):
+            t_cross = rng.uniform(0.15, 0.85) * duration_s
+            velocity = _direction(rng, 60.0) * rng.uniform(low, high) * 1000.0
+            point = centre + rng.uniform(-working_half_size_mm, working_half_size_mm, 3)
+            if scenario == "overlap" and index % 2 == 1:
+                partner = planned[index - 1]
+                camera = rig.cameras[(index // 2) % len(rig.cameras)]
+                axis = camera.viewing_direction_rig
+                t_cross = float(rng.uniform(0.35, 0.65) * duration_s)
+                separation = radii_mm[index - 1] + radius + 2.0 * _CLEARANCE_MM
+                lateral = np.cross(axis, rng.standard_normal(3))
+                lateral *= rng.uniform(0.0, 0.4) * radius / np.linalg.norm(lateral)
+                side = rng.choice([-1.0, 1.0])
+                point = partner.position(np.array([t_cross]))[0] + side * separation * axis
+                point = point + lateral - np.dot(lateral, axis) * axis
+                partner_velocity = partner.velocity(np.array([t_cross]))[0]
+                velocity = velocity + np.dot(partner_velocity - velocity, axis) * axis
+                velocity = velocity - GRAVITY_RIG_MM_S2 * t_cross  # back to t = 0
+            else:
+                velocity = velocity - GRAVITY_RIG_MM_S2 * t_cross
+            position0 = point - velocity * t_cross - 0.5 * GRAVITY_RIG_MM_S2 * t_cross**2
+            spin = rng.uniform(spin_low, spin_high)
+            axis_spin = rng.standard_normal(3)
+            candidate = Trajectory(
+                position0_mm=position0,
+                velocity0_mm_s=velocity,
+                rotation0=random_rotation(rng),
+                omega_rad_s=spin * axis_spin / np.linalg.norm(axis_spin),
+                gravity_mm_s2=GRAVITY_RIG_MM_S2.copy(),
+            )
+            clear = all(
+                _min_distance(candidate, other, duration_s) > radius + radii_mm[j] + _CLEARANCE_MM
+                for j, other in enumerate(planned)
+            )
+            if clear:
+                planned.append(candidate)
+                break
+        else:
+            raise GeometryError(
+                f"could not place fragment {index + 1} clear of the others in {_MAX_TRIES} tries"
+                " (too many or too large fragments for the working volume)"
+            )
+    return planned
