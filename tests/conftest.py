@@ -33,3 +33,18 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"shared data not found at {SHARED_DATA}")
     return SHARED_DATA
+
+
+@pytest.fixture(scope="session")
+def prefect_server():
+    """ONE Prefect test server (SQLite in a temporary folder) for the whole test session.
+
+    Starting it takes 5–15 s, so it is shared. Mark every test that uses it with
+    ``@pytest.mark.xdist_group("prefect")``: ``pytest -n 2 --dist loadgroup`` then runs them
+    all in one worker, against this one server. Yields the server's API URL.
+    """
+    from prefect.settings import PREFECT_API_URL
+    from prefect.testing.utilities import prefect_test_harness
+
+    with prefect_test_harness(server_startup_timeout=120):
+        yield PREFECT_API_URL.value()

@@ -1,0 +1,108 @@
+"""One experiment as a Prefect flow: its steps as cached, retried, recorded tasks.
+
+Each step is a plain function (:mod:`tasks.steps` says the contract) submitted with
+:func:`tasks.steps.submit_step`. Today the flow runs the validation step; the science steps
+of ``fragtrack.pipeline`` (segmentation mapped over camera × frame chunk, matching,
+triangulation, tracking, reconstruction mapped over fragments, export, report) are submitted
+after it as they land, each with the output digests of the steps it reads (their
+references' ``outputs``) as its input digests.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+from prefect import flow
+
+from fragtrack.config import PipelineConfig, config_from_dict
+from fragtrack.errors import ArchiveError, FragtrackError, StoreError
+from fragtrack.io.experiment_spec import EXPERIMENT_FILE
+from fragtrack.io.manifest import digest_path, mark_entry, write_manifest_snapshot
+from fragtrack.io.store import ArtifactStore, check_experiment_id
+from fragtrack.io.yamlfile import read_yaml_mapping
+from tasks.artifacts import publish_experiment
+from tasks.steps import submit_step
+from tasks.validate import STAGE as VALIDATE
+from tasks.validate import validate_experiment
+
+
+def experiment_id_of(folder: str | Path) -> str:
+    """The id an experiment folder is filed under: its ``id`` when experiment.yaml gives a
+    usable one, else the folder name made safe (so a broken experiment can be recorded)."""
+    folder = Path(folder)
+    try:
+        value = read_yaml_mapping(folder / EXPERIMENT_FILE, ArchiveError).get("id")
+    except (FragtrackError, OSError):
+        value = None
+    if isinstance(value, str):
+        try:
+            return check_experiment_id(value)
+        except StoreError:
+            pass
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", folder.name).lstrip("._-")
+    return safe or "experiment"
+
+
+def pipeline_config(config: dict[str, Any] | None) -> PipelineConfig:
+    """The flow parameter ``config`` (a partial mapping) as a checked PipelineConfig."""
+    return config_from_dict(PipelineConfig, config or {}, source="flow parameter 'config'")
+
+
+@flow(name="fragtrack-experiment", flow_run_name="experiment-{experiment_id}")
+def experiment_flow(
+    experiment_dir: str,
+    store_url: str,
+    experiment_id: str,
+    storage_options: dict[str, Any] | None = None,
+    config: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Run the steps of one experiment; the flow fails when a step of the experiment fails.
+
+    Parameters
+    ----------
+    experiment_dir : str
+        The experiment folder (local or mounted path).
+    store_url : str
+        The artifact store (a folder or an fsspec URL).
+    experiment_id : str
+        The id the results are filed under (:func:`experiment_id_of`).
+    storage_options : dict, optional
+        fsspec options of the store (S3 endpoint, ...).
+    config : dict, optional
+        A partial :class:`~fragtrack.config.PipelineConfig` mapping.
+
+    Returns
+    -------
+    dict
+        ``experiment_id``, ``status`` and the step references by stage.
+    """
+    store = ArtifactStore(store_url, storage_options=storage_options)
+    settings = pipeline_config(config)
+    references: dict[str, Any] = {}
+    try:
+        try:
+            digests = {
+                "experiment": digest_path(experiment_dir, mode=settings.orchestration.digest_mode)
+            }
+        except StoreError as exc:
+            mark_entry(
+                store, experiment_id, VALIDATE, "failed", error=str(exc), source=experiment_dir
+            )
+            raise ArchiveError("experiment folder not found", path=experiment_dir) from exc
+        validated = submit_step(
+            validate_experiment,
+            stage=VALIDATE,
+            store=store,
+            experiment_id=experiment_id,
+            input_digests=digests,
+            source=experiment_dir,
+            inputs={"experiment_dir": experiment_dir, "experiment_id": experiment_id},
+            orchestration=settings.orchestration,
+        )
+        references[VALIDATE] = validated.result()
+    finally:
+        manifest = write_manifest_snapshot(store, experiment_id)
+        publish_experiment(store, manifest)
+    return {"experiment_id": experiment_id, "status": manifest.status, "steps": references}

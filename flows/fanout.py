@@ -1,0 +1,87 @@
+"""Run many experiments as child flow runs, at most N at a time; a failure is a result."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from prefect import task
+from prefect.cache_policies import NO_CACHE
+from prefect.futures import PrefectFuture, as_completed
+
+from flows.experiment import experiment_flow
+from fragtrack.io.manifest import read_manifest
+from fragtrack.io.store import ArtifactStore
+from tasks.artifacts import Progress
+
+
+@dataclass(frozen=True)
+class ExperimentJob:
+    """One experiment to run: its folder and the id its results are filed under."""
+
+    experiment_id: str
+    folder: str
+
+
+def _reason(store: ArtifactStore, experiment_id: str, state: Any) -> str:
+    failed = read_manifest(store, experiment_id).failed()
+    if failed:
+        return "; ".join(f"{entry.stage}: {entry.error}" for entry in failed)
+    return str(getattr(state, "message", "") or "failed")
+
+
+@task(name="experiment-run", cache_policy=NO_CACHE, persist_result=False)
+def run_experiment(
+    job: ExperimentJob, store_spec: dict[str, Any], config: dict[str, Any] | None
+) -> dict[str, Any]:
+    """Run ``job`` as a child flow run; never raises for a failed experiment.
+
+    Returns
+    -------
+    dict
+        ``experiment_id``, ``folder``, ``status`` (completed | failed) and ``error``.
+    """
+    state = experiment_flow(
+        experiment_dir=job.folder,
+        store_url=store_spec["url"],
+        experiment_id=job.experiment_id,
+        storage_options=store_spec["storage_options"],
+        config=config,
+        return_state=True,
+    )
+    result = {"experiment_id": job.experiment_id, "folder": job.folder}
+    if state.is_completed():
+        return {**result, "status": "completed", "error": None}
+    store = ArtifactStore(store_spec["url"], storage_options=store_spec["storage_options"])
+    return {**result, "status": "failed", "error": _reason(store, job.experiment_id, state)}
+
+
+def run_experiments(
+    jobs: Sequence[ExperimentJob],
+    store: ArtifactStore,
+    *,
+    config: dict[str, Any] | None,
+    max_concurrent: int,
+    progress_key: str,
+) -> list[dict[str, Any]]:
+    """Run ``jobs`` with at most ``max_concurrent`` in flight (a sliding window); call inside a
+    flow. Results come back in the order of ``jobs``; a progress artifact follows them."""
+    if max_concurrent < 1:
+        raise ValueError(f"max_concurrent is {max_concurrent}; expected at least 1")
+    progress = Progress(progress_key, len(jobs), f"experiments done of {len(jobs)}")
+    pending = list(enumerate(jobs))
+    running: dict[PrefectFuture[dict[str, Any]], int] = {}
+    results: dict[int, dict[str, Any]] = {}
+    while pending or running:
+        while pending and len(running) < max_concurrent:
+            index, job = pending.pop(0)
+            future = run_experiment.with_options(task_run_name=f"run-{job.experiment_id}").submit(
+                job, store.spec, config
+            )
+            running[future] = index
+        finished = next(as_completed(list(running)))
+        index = running.pop(finished)
+        results[index] = finished.result()
+        progress.advance()
+    return [results[index] for index in range(len(jobs))]

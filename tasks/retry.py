@@ -1,0 +1,41 @@
+"""Which failures are worth a retry: transient I/O of the store, never bad input."""
+
+from __future__ import annotations
+
+import errno
+from typing import Any
+
+from fragtrack.errors import InputError, StoreError
+from fragtrack.io.store import ArtifactNotFoundError
+
+TRANSIENT_ERRNOS = frozenset(
+    {errno.EIO, errno.EAGAIN, errno.EBUSY, errno.ETIMEDOUT, errno.ECONNRESET, errno.ECONNREFUSED}
+)
+
+
+def is_transient(exc: BaseException | None) -> bool:
+    """True for errors that a second try may not meet: the store's backend failing, a
+    connection or time-out. A missing artifact, bad input or a bug are not transient."""
+    if exc is None or isinstance(exc, ArtifactNotFoundError | InputError):
+        return False
+    if isinstance(exc, StoreError):
+        return True
+    if isinstance(exc, ConnectionError | TimeoutError):
+        return True
+    return isinstance(exc, OSError) and exc.errno in TRANSIENT_ERRNOS
+
+
+def _exception_of(state: Any) -> BaseException | None:
+    data = getattr(state, "data", None)
+    if isinstance(data, BaseException):
+        return data
+    try:
+        value = state.result(raise_on_failure=False)
+    except Exception as exc:  # the result itself may be the raised error
+        return exc
+    return value if isinstance(value, BaseException) else None
+
+
+def retry_on_transient_io(task: Any, task_run: Any, state: Any) -> bool:
+    """A Prefect ``retry_condition_fn``: retry only when the failure is transient."""
+    return is_transient(_exception_of(state))

@@ -1,0 +1,197 @@
+"""The archive, experiment and rerun flows on a real Prefect server over a real tiny archive.
+
+One experiment folder fails validation (camera cam1 has no frames): it is recorded failed
+with the reason and the others complete; a second run recomputes nothing (Prefect reports
+the step Cached and the manifest entries are untouched); after the folder is fixed, the rerun
+flow recomputes exactly that experiment.
+"""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+
+import pytest
+from prefect import flow
+from prefect.artifacts import Artifact
+from prefect.client.orchestration import get_client
+from prefect.client.schemas.filters import (
+    FlowRunFilter,
+    FlowRunFilterId,
+    FlowRunFilterParentFlowRunId,
+)
+
+from flows.archive import archive_flow
+from flows.rerun import rerun_flow
+from fragtrack.config import OrchestrationConfig
+from fragtrack.errors import ArchiveError, StoreError
+from fragtrack.io.manifest import read_entry, read_manifest
+from fragtrack.io.store import ArtifactStore
+from tasks.steps import submit_step
+from tests.flows.tiny_archive import FRAMES, write_experiment, write_frames
+
+pytestmark = pytest.mark.xdist_group("prefect")
+
+
+@pytest.fixture
+def archive(tmp_path: Path) -> Path:
+    root = tmp_path / "archive"
+    write_experiment(root / "2026-01" / "exp-a", "exp-a")
+    write_experiment(root / "2026-01" / "exp-b", "exp-b")
+    write_experiment(root / "2026-02" / "exp-bad", "exp-bad", frames=False)
+    return root
+
+
+def _task_runs(flow_run_ids: list) -> list:
+    with get_client(sync_client=True) as client:
+        return client.read_task_runs(
+            flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=flow_run_ids))
+        )
+
+
+def _child_runs(parent_flow_run_id) -> list:
+    """The child flow runs of a flow run (the experiment runs)."""
+    with get_client(sync_client=True) as client:
+        return client.read_flow_runs(
+            flow_run_filter=FlowRunFilter(
+                parent_flow_run_id=FlowRunFilterParentFlowRunId(any_=[parent_flow_run_id])
+            )
+        )
+
+
+def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
+    store_url = str(tmp_path / "store")
+    state = archive_flow(
+        archive_url=str(archive), store_url=store_url, max_concurrent=2, return_state=True
+    )
+    assert state.is_completed()  # the failed experiment does not fail the archive run
+    result = state.result()
+    assert (result["experiments"], result["completed"], result["failed"]) == (3, 2, 1)
+    rows = {row["experiment_id"]: row for row in result["results"]}
+    assert rows["exp-a"]["status"] == rows["exp-b"]["status"] == "completed"
+    bad = rows["exp-bad"]
+    assert bad["status"] == "failed"
+    assert "ArchiveError" in bad["error"] and "cameras[1].frames" in bad["error"]
+
+    store = ArtifactStore(store_url)
+    summary = store.read_json("exp-a/experiment.json")
+    assert summary["id"] == "exp-a" and summary["frames"] == FRAMES
+    assert [camera["id"] for camera in summary["cameras"]] == ["cam0", "cam1"]
+    first_a = read_entry(store, "exp-a", "validate")
+    assert first_a is not None and first_a.status == "completed"
+    assert first_a.outputs == {"exp-a/experiment.json": store.digest("exp-a/experiment.json")}
+    assert first_a.input_digests["experiment"].startswith("stat:")
+    failed = read_entry(store, "exp-bad", "validate")
+    assert failed is not None and failed.status == "failed"
+    assert "cameras/cam1/frames not found" in (failed.error or "")
+    assert "open_experiment" in (failed.traceback or "")
+    assert store.read_json("exp-bad/manifest.json")["status"] == "failed"
+
+    # the dashboard: archive table, experiment summaries, progress at 100 %
+    table = Artifact.get(key="archive-experiments")
+    assert table is not None and "exp-bad" in str(table.data)
+    markdown = Artifact.get(key="experiment-exp-bad")
+    assert markdown is not None and "cameras[1].frames" in str(markdown.data)
+    progress = Artifact.get(key="archive-progress")
+    assert progress is not None and float(progress.data) == pytest.approx(100.0)
+
+    # the child experiment runs: exp-bad Failed, the others Completed
+    children = _child_runs(state.state_details.flow_run_id)
+    by_name = {run.name: run.state.type.value for run in children}
+    assert by_name == {
+        "experiment-exp-a": "COMPLETED",
+        "experiment-exp-b": "COMPLETED",
+        "experiment-exp-bad": "FAILED",
+    }
+
+    # a second run of the unchanged archive recomputes nothing: Prefect serves the steps of
+    # the finished experiments from its cache, and their manifest entries are untouched
+    second = archive_flow(
+        archive_url=str(archive), store_url=store_url, max_concurrent=2, return_state=True
+    )
+    assert second.result()["completed"] == 2
+    children = _child_runs(second.state_details.flow_run_id)
+    steps = {
+        run.name: run.state.name
+        for run in _task_runs([c.id for c in children])
+        if run.name.startswith("validate-")
+    }
+    assert steps["validate-exp-a"] == steps["validate-exp-b"] == "Cached"
+    assert steps["validate-exp-bad"] == "Failed"
+    assert read_entry(store, "exp-a", "validate") == first_a
+
+    # fix the broken experiment, rerun what failed: only exp-bad runs, and now completes
+    write_frames(archive / "2026-02" / "exp-bad", "cam1", seed=1)
+    rerun = rerun_flow(store_url=store_url, return_state=True)
+    rerun_result = rerun.result()
+    assert [row["experiment_id"] for row in rerun_result["results"]] == ["exp-bad"]
+    assert rerun_result["completed"] == 1 and rerun_result["failed"] == 0
+    assert read_manifest(store, "exp-bad").status == "completed"
+    assert read_entry(store, "exp-a", "validate") == first_a
+    assert [run.name for run in _child_runs(rerun.state_details.flow_run_id)] == [
+        "experiment-exp-bad"
+    ]
+    # nothing left to rerun
+    assert rerun_flow(store_url=store_url)["experiments"] == 0
+
+
+def test_duplicate_ids_and_missing_archive(prefect_server, tmp_path):
+    root = tmp_path / "archive"
+    write_experiment(root / "one", "same-id")
+    write_experiment(root / "two", "same-id")
+    write_experiment(root / "three", "other")
+    result = archive_flow(archive_url=str(root), store_url=str(tmp_path / "store"))
+    rows = sorted((r["experiment_id"], r["status"]) for r in result["results"])
+    assert rows == [("other", "completed"), ("same-id", "failed"), ("same-id", "failed")]
+    assert all(
+        "used by several experiments" in r["error"]
+        for r in result["results"]
+        if r["status"] == "failed"
+    )
+    with pytest.raises(ArchiveError, match="archive folder not found"):
+        archive_flow(archive_url=str(tmp_path / "nowhere"), store_url=str(tmp_path / "s"))
+
+
+_ATTEMPTS: dict[str, int] = {}
+
+
+def flaky_step(store: ArtifactStore, *, token: str, error: str) -> list[str]:
+    """Fails on its first call for ``token`` (a transient store error, or bad input)."""
+    _ATTEMPTS[token] = _ATTEMPTS.get(token, 0) + 1
+    if _ATTEMPTS[token] == 1:
+        if error == "transient":
+            raise StoreError("s3://bucket: cannot write 'x': connection reset")
+        raise ArchiveError("is broken", path="experiment.yaml", field="fps")
+    store.write_text("exp-r/out.txt", token)
+    return ["exp-r/out.txt"]
+
+
+@flow
+def _one_step(store_url: str, token: str, error: str) -> dict:
+    store = ArtifactStore(store_url)
+    future = submit_step(
+        flaky_step,
+        stage="flaky",
+        store=store,
+        experiment_id="exp-r",
+        inputs={"token": token, "error": error},
+        orchestration=OrchestrationConfig(retries=2, retry_backoff_s=0.0),
+    )
+    return future.result()
+
+
+def test_transient_store_errors_are_retried_bad_input_is_not(prefect_server, tmp_path):
+    store_url = str(tmp_path / "store")
+    token = uuid.uuid4().hex
+    reference = _one_step(store_url, token, "transient")
+    assert reference["status"] == "completed" and _ATTEMPTS[token] == 2
+    entry = read_entry(ArtifactStore(store_url), "exp-r", "flaky")
+    assert entry is not None and entry.status == "completed"
+    assert reference["outputs"] == entry.outputs
+
+    token = uuid.uuid4().hex
+    state = _one_step(str(tmp_path / "store2"), token, "input", return_state=True)
+    assert state.is_failed() and _ATTEMPTS[token] == 1  # an input error is not retried
+    entry = read_entry(ArtifactStore(tmp_path / "store2"), "exp-r", "flaky")
+    assert entry is not None and entry.status == "failed"
+    assert entry.error.startswith("ArchiveError: experiment.yaml: field 'fps'")
