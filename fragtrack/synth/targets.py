@@ -314,6 +314,7 @@ def _sample_board_pose(
     rng: np.random.Generator,
     centre_frac: tuple[float, float],
     max_tilt_deg: float,
+    fill: tuple[float, float] = (0.55, 0.85),
 ) -> np.ndarray:
     """A board pose whose whole plate is inside the image, centred near ``centre_frac``."""
     corners = _plate_corners(board)
@@ -330,7 +331,7 @@ def _sample_board_pose(
         rotation = _rotation(np.array([np.cos(phi), np.sin(phi), 0.0]) * tilt) @ _rotation(
             np.array([0.0, 0.0, roll])
         )
-        fraction = rng.uniform(0.55, 0.85) * shrink
+        fraction = rng.uniform(*fill) * shrink
         distance = f * diagonal / (fraction * size)
         target = np.array(
             [
@@ -371,13 +372,15 @@ def render_board_views(
     noise_sigma: float = 0.004,
     blur_sigma_px: float = DEFAULT_BLUR_PX,
     max_tilt_deg: float = 45.0,
+    fill: tuple[float, float] = (0.55, 0.85),
 ) -> list[TargetView]:
     """Render ``n_views`` images of ``board`` in varied poses, seen by ``camera``.
 
     Board centres cycle through a 3 × 3 grid of image positions (shuffled, jittered) so that
     the views together cover the image corners, where distortion is observable; tilts are
     between 30 % and 100 % of ``max_tilt_deg`` about a random in-plane axis, with ±25° of roll;
-    every view holds the whole plate. The board is scaled to fill 55–85 % of the image.
+    every view holds the whole plate. The plate's diagonal spans ``fill`` (a range of fractions)
+    of the image's smaller side.
 
     Parameters
     ----------
@@ -397,6 +400,8 @@ def render_board_views(
         Gaussian lens blur, px.
     max_tilt_deg : float
         Largest tilt of the board plane against the camera.
+    fill : (float, float)
+        Range of the plate diagonal's image size, as fractions of the image's smaller side.
 
     Returns
     -------
@@ -414,7 +419,7 @@ def render_board_views(
     views = []
     for index in range(int(n_views)):
         centre_frac = grid[order[index % len(grid)]]
-        pose = _sample_board_pose(camera, board, rng, centre_frac, max_tilt_deg)
+        pose = _sample_board_pose(camera, board, rng, centre_frac, max_tilt_deg, fill)
         image = render_board_image(camera, board, pose, blur_sigma_px=blur_sigma_px)
         corners = project(local.with_pose(pose[:3, :3], pose[:3, 3]), object_points)
         pose.setflags(write=False)
@@ -622,6 +627,7 @@ def render_sphere_image(
     shape = (camera.height, camera.width)
     origin, directions = unproject(camera, _pixel_grid(camera))
     coverage = np.zeros(shape)
+    pixel_angle = 1.0 / min(camera.fx, camera.fy)
     for centre in centres:
         offset = centre - origin
         distance = float(np.linalg.norm(offset))
@@ -630,13 +636,21 @@ def render_sphere_image(
         axis = offset / distance
         if float(axis @ camera.viewing_direction_rig) <= 0:
             continue
-        beta = np.arccos(np.clip(directions @ axis, -1.0, 1.0)).reshape(shape)
         alpha = np.arcsin(radius / distance)
-        near = beta < alpha + 0.2
-        if not np.any(near):
+        cos_beta = (directions @ axis).reshape(shape)
+        near = cos_beta > np.cos(alpha + 8.0 * pixel_angle)
+        rows = np.flatnonzero(near.any(axis=1))
+        cols = np.flatnonzero(near.any(axis=0))
+        if len(rows) == 0:
             continue
+        r0, r1 = max(rows[0] - 2, 0), min(rows[-1] + 3, camera.height)
+        c0, c1 = max(cols[0] - 2, 0), min(cols[-1] + 3, camera.width)
+        window = directions.reshape(*shape, 3)[r0:r1, c0:c1]
+        # β from the cross product: accurate also where β is small.
+        sin_beta = np.linalg.norm(np.cross(window, axis), axis=2)
+        beta = np.arctan2(sin_beta, window @ axis)
         sd_px = (alpha - beta) / np.maximum(_grid_gradient_norm(beta), 1e-12)
-        coverage = np.maximum(coverage, np.where(near, _normal_cdf(sd_px / sigma_px), 0.0))
+        coverage[r0:r1, c0:c1] = np.maximum(coverage[r0:r1, c0:c1], _normal_cdf(sd_px / sigma_px))
     return SPHERE_BACKDROP + (SPHERE_BRIGHT - SPHERE_BACKDROP) * coverage
 
 

@@ -1,0 +1,312 @@
+"""Intrinsic calibration of one camera (Brown model) from board views, with outlier rejection.
+
+Definitions used in the results:
+
+- **per-view RMS** (px): ``sqrt(mean ‖r‖²)`` over the view's points, ``r`` the 2D reprojection
+  residual (OpenCV's per-view error); **rms_px** is the same over all used points (OpenCV's
+  calibration RMS).
+- **σ0** (px): the a-posteriori standard deviation of unit weight of the adjustment,
+  ``sqrt(Σ‖r‖² / (2N − u))`` with ``N`` points and ``u = n_intrinsics + 6 · n_views`` unknowns,
+  i.e. per image coordinate, as photogrammetry reports it (and as OpenCV scales its covariance).
+- **std**: ``σ0 · sqrt(diag((JᵀJ)⁻¹))`` of each intrinsic parameter, from OpenCV's
+  ``stdDeviationsIntrinsics`` of the final adjustment.
+- **object-point RMS** (mm, X/Y/Z): a second, self-calibrating adjustment in which the board
+  points are unknowns too (``cv2.calibrateCameraROExtended``, Strobl & Hirzinger's
+  object-releasing method; one corner and one Z fixed for the datum); the RMS over all points of
+  the standard deviations it gives each coordinate — the paper's "RMS X, Y, Z".
+- **outlier views**: one at a time, the worst view is dropped and the camera refitted while its
+  per-view RMS exceeds both ``median + mad_k · 1.4826 · MAD`` and ``ratio_k × median`` of the
+  current fit's per-view RMS. The MAD test alone would flag ordinary views when all views agree
+  closely (small MAD); the ratio test alone ignores the spread. Views whose board was not found
+  are listed as rejected with that reason.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from fragtrack.errors import CalibrationError, InputError
+from fragtrack.records import Camera
+from fragtrack.synth.targets import BoardSpec
+
+PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
+
+
+@dataclass(frozen=True, eq=False)
+class IntrinsicCalibration:
+    """Result of :func:`calibrate_intrinsics`.
+
+    Attributes
+    ----------
+    camera : Camera
+        The calibrated camera (identity pose).
+    rms_px, sigma0_px : float
+        Reprojection RMS and σ0 of the final adjustment (module docstring).
+    std : dict of str to float
+        Standard deviation of each parameter of :data:`PARAMETER_NAMES` (px, or unitless).
+    per_view_rms_px : dict of str to float
+        Every view whose board was found, under the final camera (rejected views included,
+        their pose re-estimated by ``cv2.solvePnP``).
+    used : tuple of str
+        Views of the final adjustment.
+    rejected : dict of str to str
+        View → why it was left out.
+    object_point_rms_mm : (3,) ndarray or None
+        RMS of the object-point standard deviations in X, Y, Z (None when not computed).
+    cam_from_board : dict of str to (4, 4) ndarray
+        Board pose of every used view.
+    n_points : int
+        Points in the final adjustment.
+    """
+
+    camera: Camera
+    rms_px: float
+    sigma0_px: float
+    std: dict[str, float]
+    per_view_rms_px: dict[str, float]
+    used: tuple[str, ...]
+    rejected: dict[str, str]
+    object_point_rms_mm: np.ndarray | None
+    cam_from_board: dict[str, np.ndarray] = field(repr=False)
+    n_points: int = 0
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain mapping (JSON/YAML types) in the layout of the ``--json`` output."""
+        cam = self.camera
+        out: dict[str, object] = {
+            "fx": cam.fx,
+            "fy": cam.fy,
+            "cx": cam.cx,
+            "cy": cam.cy,
+            "dist": [float(v) for v in cam.dist],
+            "rms_px": self.rms_px,
+            "sigma0_px": self.sigma0_px,
+            "per_view_rms_px": dict(self.per_view_rms_px),
+            "rejected": list(self.rejected),
+            "rejected_why": dict(self.rejected),
+            "std": dict(self.std),
+            "n_points": self.n_points,
+        }
+        if self.object_point_rms_mm is not None:
+            out["object_point_rms_mm"] = dict(
+                zip(("x", "y", "z"), (float(v) for v in self.object_point_rms_mm), strict=True)
+            )
+        return out
+
+
+def _pose_matrix(rvec: np.ndarray, tvec: np.ndarray) -> np.ndarray:
+    pose = np.eye(4)
+    pose[:3, :3] = cv2.Rodrigues(np.asarray(rvec, dtype=np.float64))[0]
+    pose[:3, 3] = np.asarray(tvec, dtype=np.float64).ravel()
+    return pose
+
+
+def _view_rms(
+    object_points: np.ndarray,
+    image_points: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    rvec: np.ndarray,
+    tvec: np.ndarray,
+) -> float:
+    projected, _ = cv2.projectPoints(object_points, rvec, tvec, K, dist)
+    residual = projected.reshape(-1, 2) - image_points
+    return float(np.sqrt(np.mean(np.sum(residual**2, axis=1))))
+
+
+def _flags(fix_k3: bool) -> int:
+    return cv2.CALIB_FIX_K3 if fix_k3 else 0
+
+
+def _fit(
+    object_points: np.ndarray, views: list[np.ndarray], image_size: tuple[int, int], flags: int
+) -> tuple:
+    obj = [object_points.astype(np.float32)] * len(views)
+    img = [v.astype(np.float32).reshape(-1, 1, 2) for v in views]
+    return cv2.calibrateCameraExtended(
+        obj, img, image_size, None, None, flags=flags, criteria=_CRITERIA
+    )
+
+
+def _object_point_rms(
+    object_points: np.ndarray,
+    views: list[np.ndarray],
+    image_size: tuple[int, int],
+    board: BoardSpec,
+    K: np.ndarray,
+    dist: np.ndarray,
+    flags: int,
+) -> np.ndarray:
+    obj = [object_points.astype(np.float32)] * len(views)
+    img = [v.astype(np.float32).reshape(-1, 1, 2) for v in views]
+    result = cv2.calibrateCameraROExtended(
+        obj,
+        img,
+        image_size,
+        board.cols - 1,
+        K.copy(),
+        dist.copy(),
+        flags=flags,
+        criteria=_CRITERIA,
+    )
+    std_obj = np.asarray(result[8], dtype=np.float64).reshape(-1, 3)
+    return np.sqrt(np.mean(std_obj**2, axis=0))
+
+
+def calibrate_intrinsics(
+    image_points: Sequence[np.ndarray | None],
+    board: BoardSpec,
+    image_size: tuple[int, int],
+    *,
+    names: Sequence[str] | None = None,
+    camera_id: str = "cam0",
+    pixel_size_mm: float | None = None,
+    fix_k3: bool = False,
+    mad_k: float = 3.0,
+    ratio_k: float = 2.0,
+    min_views: int = 3,
+    object_point_precision: bool = True,
+) -> IntrinsicCalibration:
+    """Calibrate fx, fy, cx, cy and ``(k1, k2, p1, p2, k3)`` from detected board points.
+
+    Parameters
+    ----------
+    image_points : sequence of (N, 2) ndarray or None
+        Detected points per view in the board's order; ``None`` where detection failed.
+    board : BoardSpec
+        The board (its :meth:`~BoardSpec.object_points` give the model).
+    image_size : (int, int)
+        ``(width, height)`` in pixels.
+    names : sequence of str, optional
+        A name per view (file names); default ``view00``, ``view01``, …
+    camera_id : str
+        Id of the returned camera.
+    pixel_size_mm : float, optional
+        Passed to the camera record.
+    fix_k3 : bool
+        Hold ``k3`` at zero (for few or narrow views).
+    mad_k, ratio_k : float
+        Outlier thresholds (module docstring).
+    min_views : int
+        Least number of usable views.
+    object_point_precision : bool
+        Also run the object-releasing adjustment for the object-point RMS.
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than ``min_views`` usable views (the message names the views and why).
+    """
+    views_in = list(image_points)
+    names = [f"view{i:02d}" for i in range(len(views_in))] if names is None else list(names)
+    if len(names) != len(views_in):
+        raise InputError(
+            f"has {len(names)} names for {len(views_in)} views",
+            field="names",
+            expected="one name per view",
+        )
+    if len(set(names)) != len(names):
+        raise InputError("holds duplicate names", field="names")
+    width, height = (int(v) for v in image_size)
+    if width <= 0 or height <= 0:
+        raise InputError(f"is {image_size}", field="image_size", expected="(width, height) > 0")
+    if min_views < 2:
+        raise InputError(f"is {min_views}", field="min_views", expected="≥ 2")
+    object_points = board.object_points()
+    rejected: dict[str, str] = {}
+    detected: dict[str, np.ndarray] = {}
+    for name, points in zip(names, views_in, strict=True):
+        if points is None:
+            rejected[name] = "board not found"
+            continue
+        array = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        if len(array) != board.n_points:
+            rejected[name] = f"{len(array)} points instead of {board.n_points}"
+            continue
+        detected[name] = array
+    flags = _flags(fix_k3)
+    active = list(detected)
+
+    def too_few() -> CalibrationError:
+        why = "; ".join(f"{n}: {r}" for n, r in rejected.items()) or "no views given"
+        return CalibrationError(
+            f"only {len(active)} usable board views of {len(names)} (need {min_views}): {why}"
+        )
+
+    if len(active) < min_views:
+        raise too_few()
+    while True:
+        _, K, dist, rvecs, tvecs, std, _, _ = _fit(
+            object_points, [detected[n] for n in active], (width, height), flags
+        )
+        errors = np.array(
+            [
+                _view_rms(object_points, detected[n], K, dist, rvecs[i], tvecs[i])
+                for i, n in enumerate(active)
+            ]
+        )
+        median = float(np.median(errors))
+        mad = 1.4826 * float(np.median(np.abs(errors - median)))
+        threshold = max(median + mad_k * mad, ratio_k * median)
+        worst = int(np.argmax(errors))
+        if errors[worst] <= threshold or len(active) <= min_views:
+            break
+        rejected[active[worst]] = (
+            f"outlier view: reprojection RMS {errors[worst]:.3f} px > {threshold:.3f} px "
+            f"(max of median {median:.3f} + {mad_k:g}·MAD and {ratio_k:g}× median)"
+        )
+        active.pop(worst)
+        if len(active) < min_views:
+            raise too_few()
+    dist5 = np.asarray(dist, dtype=np.float64).ravel()[:5]
+    camera = Camera(
+        camera_id=camera_id,
+        width=width,
+        height=height,
+        fx=K[0, 0],
+        fy=K[1, 1],
+        cx=K[0, 2],
+        cy=K[1, 2],
+        dist=dist5,
+        pixel_size_mm=pixel_size_mm,
+    )
+    n_points = board.n_points * len(active)
+    residual_ss = float(np.sum(errors**2) * board.n_points)
+    n_unknowns = (8 if fix_k3 else 9) + 6 * len(active)
+    sigma0 = float(np.sqrt(residual_ss / (2 * n_points - n_unknowns)))
+    std = np.asarray(std, dtype=np.float64).ravel()
+    std_map = {name: float(std[i]) for i, name in enumerate(PARAMETER_NAMES)}
+    per_view = {n: float(e) for n, e in zip(active, errors, strict=True)}
+    for name in detected:
+        if name in per_view:
+            continue
+        ok, rvec, tvec = cv2.solvePnP(object_points, detected[name], K, dist)
+        per_view[name] = (
+            _view_rms(object_points, detected[name], K, dist, rvec, tvec) if ok else float("nan")
+        )
+    per_view = {n: per_view[n] for n in names if n in per_view}
+    poses = {n: _pose_matrix(rvecs[i], tvecs[i]) for i, n in enumerate(active)}
+    object_rms = (
+        _object_point_rms(
+            object_points, [detected[n] for n in active], (width, height), board, K, dist, flags
+        )
+        if object_point_precision
+        else None
+    )
+    return IntrinsicCalibration(
+        camera=camera,
+        rms_px=float(np.sqrt(residual_ss / n_points)),
+        sigma0_px=sigma0,
+        std=std_map,
+        per_view_rms_px=per_view,
+        used=tuple(active),
+        rejected={n: rejected[n] for n in names if n in rejected},
+        object_point_rms_mm=object_rms,
+        cam_from_board=poses,
+        n_points=n_points,
+    )
