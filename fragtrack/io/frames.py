@@ -257,7 +257,7 @@ def read_image_file(path: Path) -> np.ndarray:
             image = to_grey(np.asarray(tifffile.imread(path, key=0)), rgb=True)
         else:
             raise ValueError("OpenCV cannot decode it")
-    except (OSError, ValueError, tifffile.TiffFileError) as exc:
+    except (OSError, ValueError, cv2.error, tifffile.TiffFileError) as exc:
         raise FrameReadError(f"cannot be read: {exc}", path=path) from exc
     if image.dtype not in (np.uint8, np.uint16):
         raise FrameReadError(
@@ -397,7 +397,14 @@ class VideoSource(FrameSource):
             fps=fps if fps and np.isfinite(fps) and fps > 0 else None,
             first_frame=0 if first_frame is None else first_frame,
         )
-        self._decode(n_frames - 1)
+        try:
+            self._decode(n_frames - 1)
+        except FrameReadError as exc:
+            raise ArchiveError(
+                f"the container says {n_frames} frames but its last one cannot be decoded",
+                path=file,
+                expected="a video whose frame count is right (re-encode or use image files)",
+            ) from exc
 
     def _open(self) -> cv2.VideoCapture:
         if self._capture is None:
@@ -410,9 +417,12 @@ class VideoSource(FrameSource):
 
     def _decode(self, index: int) -> np.ndarray:
         capture = self._open()
-        if index != self._next_index:
-            capture.set(cv2.CAP_PROP_POS_FRAMES, float(index))
-        ok, image = capture.read()
+        try:
+            if index != self._next_index:
+                capture.set(cv2.CAP_PROP_POS_FRAMES, float(index))
+            ok, image = capture.read()
+        except cv2.error:
+            ok, image = False, None
         if not ok or image is None:
             self.close()
             raise FrameReadError(

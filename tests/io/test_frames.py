@@ -300,3 +300,15 @@ def test_video_random_access(tmp_path: Path, fourcc: str, suffix: str) -> None:
     with pytest.raises(FrameReadError, match=rf"clip{suffix}.*frame 1040 is not in the recording"):
         source.read(1040)
     source.close()
+
+
+def test_truncated_video_is_an_error_on_open(tmp_path: Path) -> None:
+    path = tmp_path / "whole.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 25.0, (64, 48))
+    for number in range(30):
+        writer.write(_encode(number, 48, 64))
+    writer.release()
+    data = path.read_bytes()
+    (tmp_path / "cut.avi").write_bytes(data[: len(data) // 2])  # the index still says 30
+    with pytest.raises(ArchiveError, match=r"cut.avi: the container says 30 frames but its last"):
+        open_frame_source(tmp_path / "cut.avi")
