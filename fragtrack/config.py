@@ -151,6 +151,30 @@ class OrchestrationConfig:
 
 
 @dataclass(frozen=True)
+class ShapeConfig:
+    """Settings of the two-view visual hull and its volume (:mod:`fragtrack.shape`)."""
+
+    method: Literal["cones", "parallel"] = "cones"
+    """Viewing cones through each camera centre (true perspective), or the paper's parallel
+    extrusion of each contour along the optical axis, scaled at the object's depth."""
+    pixel_band_px: float = 0.5
+    """Contour uncertainty: the bound's band comes from contours offset by ∓ this (pixels)."""
+    depth_margin: float = 2.0
+    """Cones are truncated at the object's depth ∓ this × its largest silhouette radius."""
+    max_frames: int = 50
+    """Frames of a track whose hulls are intersected (evenly spaced among the usable ones)."""
+    area_tolerance: float = 0.2
+    """A frame whose silhouette area (mm², scaled by depth) differs from the track's median
+    in that camera by more than this fraction is left out (occluded, merged or noisy)."""
+    border_margin_px: float = 1.0
+    """A contour within this distance of the image border is truncated and left out."""
+    min_area_px: float = 12.0
+    """Smallest contour area (pixels²) that makes a hull."""
+    simplify_px: float = 0.01
+    """Contour vertices closer than this to the line through their neighbours are dropped."""
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """All stage settings of one run. Stages add their sections here as they land."""
 
@@ -160,6 +184,7 @@ class PipelineConfig:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
     orchestration: OrchestrationConfig = field(default_factory=OrchestrationConfig)
+    shape: ShapeConfig = field(default_factory=ShapeConfig)
 
 
 def _check_value(value: Any, annotation: Any, key: str, source: str) -> Any:
