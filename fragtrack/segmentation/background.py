@@ -29,6 +29,7 @@ from fragtrack.segmentation.contours import outer_contour
 METHOD = "background"
 _MAD_TO_SIGMA = 1.4826
 _ROI_PAD_PX = 3
+_MEDIAN_SAMPLES = 4096
 _SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16))
 
 
@@ -224,7 +225,10 @@ def _measure_component(
     # The fragment's own contrast: the median over its core (the component less its rim), so
     # that edge pixels, which are partly background, do not pull it down.
     core = cv2.erode(component, _DILATE).astype(bool)
-    level = float(np.median(diff[core])) if core.any() else float(diff[inside].max())
+    core_values = diff[core]
+    if len(core_values) > _MEDIAN_SAMPLES:  # the median of a regular subsample is plenty
+        core_values = core_values[:: len(core_values) // _MEDIAN_SAMPLES]
+    level = float(np.median(core_values)) if len(core_values) else float(diff[inside].max())
     contour = None
     area = 0.0
     if level > 0:
@@ -237,9 +241,8 @@ def _measure_component(
         coverage[core] = 1.0
         area = float(coverage.sum())
     if area > 0:
-        rows, cols = np.indices(coverage.shape)
-        u = float((coverage * cols).sum() / area) + rx0
-        v = float((coverage * rows).sum() / area) + ry0
+        u = float(coverage.sum(axis=0) @ np.arange(coverage.shape[1]) / area) + rx0
+        v = float(coverage.sum(axis=1) @ np.arange(coverage.shape[0]) / area) + ry0
     else:
         rows, cols = np.nonzero(inside)
         area, u, v = float(count), float(cols.mean() + rx0), float(rows.mean() + ry0)

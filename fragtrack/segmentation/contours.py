@@ -71,8 +71,8 @@ def outer_contour(soft: np.ndarray, level: float = 0.5) -> np.ndarray | None:
     -------
     (M, 2) ndarray or None
         Vertices ``(u, v)`` = (column, row) of the closed iso-line that encloses the largest
-        area (holes and small islands are dropped), without repeating the first vertex; None
-        when the map has no iso-line at ``level``.
+        area among the three longest (holes and small islands are dropped), without repeating
+        the first vertex; None when the map has no iso-line at ``level``.
     """
     soft = np.asarray(soft, dtype=np.float64)
     if soft.ndim != 2:
@@ -81,14 +81,16 @@ def outer_contour(soft: np.ndarray, level: float = 0.5) -> np.ndarray | None:
         raise InputError(f"is {level}", field="level", expected="0 < level < 1")
     # A zero border makes every iso-line closed, also for objects that touch the map's edge.
     padded = np.pad(soft, 1, mode="constant", constant_values=0.0)
-    best: np.ndarray | None = None
-    best_area = 0.0
-    for rows_cols in measure.find_contours(padded, level):
-        uv = rows_cols[:-1, ::-1] - 1.0
-        area = polygon_area(uv)
-        if area > best_area:
-            best, best_area = uv, area
-    return best
+    contours = measure.find_contours(padded, level)
+    if not contours:
+        return None
+    # An outer boundary is longer than the holes it encloses; other islands of the map are
+    # a few noise pixels. Compare areas only among the longest few.
+    contours.sort(key=len, reverse=True)
+    best = max(contours[:3], key=lambda c: polygon_area(c[:-1]))
+    if polygon_area(best[:-1]) <= 0.0:
+        return None
+    return best[:-1, ::-1] - 1.0
 
 
 def contour_from_flat(flat: object) -> np.ndarray:
