@@ -33,8 +33,10 @@ from fragtrack.io.experiment import (
 )
 from fragtrack.io.experiment_spec import (
     EXPERIMENT_FILE,
+    DEFAULT_GRAVITY_RIG_MM_S2,
     EXPERIMENT_SCHEMA_VERSION,
     check_experiment_mapping,
+    check_gravity,
     check_positive_number,
     normalise,
 )
@@ -552,6 +554,9 @@ def open_experiment(
         fps=fps,
         exposure_s=None if "exposure_s" not in data else float(data["exposure_s"]),
         density_g_cm3=float(data["density_g_cm3"]),
+        gravity_rig_mm_s2=check_gravity(data["gravity_rig_mm_s2"], yaml_path)
+        if "gravity_rig_mm_s2" in data
+        else DEFAULT_GRAVITY_RIG_MM_S2,
         frame_range=frame_range,
         notes=data.get("notes", ""),
         cameras=cameras,

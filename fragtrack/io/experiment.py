@@ -82,6 +82,7 @@ class Experiment:
     fps: float
     exposure_s: float | None
     density_g_cm3: float
+    gravity_rig_mm_s2: tuple[float, float, float]
     frame_range: tuple[int, int]
     notes: str
     cameras: tuple[ExperimentCamera, ...]
@@ -174,6 +175,7 @@ class Experiment:
             "fps": self.fps,
             "exposure_s": self.exposure_s,
             "density_g_cm3": self.density_g_cm3,
+            "gravity_rig_mm_s2": list(self.gravity_rig_mm_s2),
             "frame_range": list(self.frame_range),
             "frames": len(self.frame_numbers),
             "notes": self.notes,

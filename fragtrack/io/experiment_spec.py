@@ -25,6 +25,7 @@ TOP_KEYS = (
     "fps",
     "exposure_s",
     "density_g_cm3",
+    "gravity_rig_mm_s2",
     "frame_range",
     "calibration",
     "notes",
@@ -50,6 +51,30 @@ BOARD_PATTERNS = ("chessboard", "circles", "acircles", "charuco")
 SPHERE_KEYS = ("diameter_mm", "layout")
 REQUIRED_SPHERE_KEYS = ("diameter_mm",)
 PATH_CAMERA_KEYS = ("frames", "calibration", "background", "board_images", "sphere_images")
+
+
+STANDARD_GRAVITY_MM_S2 = 9806.65
+DEFAULT_GRAVITY_RIG_MM_S2 = (0.0, STANDARD_GRAVITY_MM_S2, 0.0)
+"""Without ``gravity_rig_mm_s2``: standard gravity along +Y of camera 0 (its image's down)."""
+
+
+def check_gravity(value: Any, path: Path) -> tuple[float, float, float]:
+    """Gravity in the rig frame, mm/s²: three finite numbers of magnitude 9–10.5 m/s²."""
+    if not isinstance(value, list) or len(value) != 3:
+        raise _fail(path, "gravity_rig_mm_s2", f"is {value!r}", "[gx, gy, gz] in mm/s²")
+    try:
+        vector = np.array([float(v) for v in value])
+    except (TypeError, ValueError):
+        raise _fail(path, "gravity_rig_mm_s2", f"is {value!r}", "three numbers") from None
+    magnitude = float(np.linalg.norm(vector))
+    if not np.all(np.isfinite(vector)) or not 9000.0 <= magnitude <= 10500.0:
+        raise _fail(
+            path,
+            "gravity_rig_mm_s2",
+            f"has magnitude {magnitude:.1f} mm/s²",
+            "about 9806.65 mm/s² (gravity in mm/s², not a unit vector or m/s²)",
+        )
+    return (float(vector[0]), float(vector[1]), float(vector[2]))
 
 
 def normalise(value: Any) -> Any:
@@ -203,6 +228,8 @@ def check_experiment_mapping(data: Any, path: str | os.PathLike[str]) -> dict[st
     check_positive_number(data["density_g_cm3"], path, "density_g_cm3")
     if "exposure_s" in data:
         check_positive_number(data["exposure_s"], path, "exposure_s")
+    if "gravity_rig_mm_s2" in data:
+        check_gravity(data["gravity_rig_mm_s2"], path)
     if "notes" in data and not isinstance(data["notes"], str):
         raise _fail(path, "notes", f"is {type(data['notes']).__name__}", "a string")
     if "calibration" in data:
