@@ -1,0 +1,98 @@
+# Prefect 3 deployments of fragtrack (the prefect.yaml format, under another name).
+#
+#   prefect work-pool create fragtrack-process --type process
+#   prefect work-pool create fragtrack-docker --type docker          # needs prefect-docker
+#   prefect work-pool create fragtrack-kubernetes --type kubernetes  # needs prefect-kubernetes
+#   FRAGTRACK_ARCHIVE=/data/archive FRAGTRACK_STORE=s3://results/fragtrack \
+#     prefect --no-prompt deploy --all --prefect-file deploy.yaml
+#   prefect worker start --pool fragtrack-process
+#
+# Which pool runs what (docker/README.md): fragtrack-process runs the flows in this checkout
+# on one machine; fragtrack-docker runs them in the CPU worker image; fragtrack-kubernetes in
+# the GPU image (Mask R-CNN segmentation). The store URL must be reachable from every worker:
+# a shared folder or S3 (endpoint in FRAGTRACK_S3_ENDPOINT); the archive is a mounted folder.
+name: fragtrack
+prefect-version: ">=3.1,<4"
+
+build: null
+push: null
+
+# The process pool runs the flows from the checkout that deployed them.
+pull:
+  - prefect.deployments.steps.set_working_directory:
+      directory: "{{ $FRAGTRACK_PROJECT_DIR }}"
+
+definitions:
+  schedules:
+    nightly: &nightly
+      cron: "0 2 * * *"
+      timezone: "UTC"
+      active: true
+  parameters:
+    archive: &archive_parameters
+      archive_url: "{{ $FRAGTRACK_ARCHIVE }}"
+      store_url: "{{ $FRAGTRACK_STORE }}"
+      max_concurrent: 4
+    rerun: &rerun_parameters
+      store_url: "{{ $FRAGTRACK_STORE }}"
+      failed_only: true
+  images:
+    cpu: &cpu_image "fragtrack/worker-cpu:0.1.0"
+    gpu: &gpu_image "fragtrack/worker-gpu:0.1.0"
+  # Code inside the images lives in /opt/fragtrack (docker/*.Dockerfile).
+  image_pull: &image_pull
+    - prefect.deployments.steps.set_working_directory:
+        directory: /opt/fragtrack
+
+deployments:
+  - name: archive-nightly
+    description: Every experiment of the archive, nightly; finished ones come from the cache.
+    entrypoint: flows/archive.py:archive_flow
+    tags: [fragtrack, archive]
+    parameters: *archive_parameters
+    schedules:
+      - *nightly
+    work_pool:
+      name: fragtrack-process
+      work_queue_name: default
+
+  - name: rerun-failed
+    description: Rerun the experiments of the store whose manifests record a failure.
+    entrypoint: flows/rerun.py:rerun_flow
+    tags: [fragtrack, rerun]
+    parameters: *rerun_parameters
+    work_pool:
+      name: fragtrack-process
+      work_queue_name: default
+
+  - name: archive-docker
+    description: The archive flow in the CPU worker image (schedule off; turn on instead of the process one).
+    entrypoint: flows/archive.py:archive_flow
+    tags: [fragtrack, archive, docker]
+    parameters: *archive_parameters
+    schedules:
+      - cron: "0 2 * * *"
+        timezone: "UTC"
+        active: false
+    pull: *image_pull
+    work_pool:
+      name: fragtrack-docker
+      job_variables:
+        image: *cpu_image
+        image_pull_policy: IfNotPresent
+        env:
+          FRAGTRACK_S3_ENDPOINT: "{{ $FRAGTRACK_S3_ENDPOINT }}"
+
+  - name: archive-kubernetes-gpu
+    description: The archive flow on Kubernetes in the GPU image (Mask R-CNN segmentation).
+    entrypoint: flows/archive.py:archive_flow
+    tags: [fragtrack, archive, kubernetes, gpu]
+    parameters: *archive_parameters
+    pull: *image_pull
+    work_pool:
+      name: fragtrack-kubernetes
+      job_variables:
+        image: *gpu_image
+        image_pull_policy: IfNotPresent
+        env:
+          FRAGTRACK_S3_ENDPOINT: "{{ $FRAGTRACK_S3_ENDPOINT }}"

@@ -1,0 +1,159 @@
+"""deploy.yaml against a real ``prefect server start`` on 127.0.0.1: the deployments exist
+with their schedules, parameters, work pools and images."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+PREFECT = Path(sys.executable).with_name("prefect")
+POOLS = {
+    "fragtrack-process": "process",
+    "fragtrack-docker": "docker",
+    "fragtrack-kubernetes": "kubernetes",
+}
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.fixture
+def prefect_api(tmp_path):
+    """A ``prefect server start`` of its own (temporary home and database); always killed."""
+    port = _free_port()
+    env = {
+        **os.environ,
+        "PREFECT_HOME": str(tmp_path / "prefect-home"),
+        "PREFECT_SERVER_ANALYTICS_ENABLED": "false",
+        "DO_NOT_TRACK": "1",
+        "PREFECT_UI_ENABLED": "false",
+    }
+    env.pop("PREFECT_API_URL", None)
+    log = (tmp_path / "server.log").open("wb")
+    process = subprocess.Popen(
+        [str(PREFECT), "server", "start", "--host", "127.0.0.1", "--port", str(port)],
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    api = f"http://127.0.0.1:{port}/api"
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                with urllib.request.urlopen(f"{api}/health", timeout=2) as response:
+                    if response.status == 200:
+                        break
+            except OSError:
+                pass
+            if process.poll() is not None or time.monotonic() > deadline:
+                log.flush()
+                pytest.fail(
+                    "prefect server did not start:\n" + (tmp_path / "server.log").read_text()
+                )
+            time.sleep(0.5)
+        yield api, {**env, "PREFECT_API_URL": api}
+    finally:
+        try:
+            os.killpg(process.pid, signal.SIGTERM)
+            process.wait(timeout=15)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=15)
+        log.close()
+
+
+def _prefect(env: dict[str, str], *args: str) -> str:
+    done = subprocess.run(
+        [str(PREFECT), *args], env=env, cwd=REPO, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, f"prefect {' '.join(args)} failed:\n{done.stdout}\n{done.stderr}"
+    return done.stdout
+
+
+async def _deployments(api: str) -> dict:
+    from prefect.client.orchestration import get_client
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    with temporary_settings({PREFECT_API_URL: api}):
+        async with get_client() as client:
+            deployments = await client.read_deployments()
+            flows = {d.flow_id: (await client.read_flow(d.flow_id)).name for d in deployments}
+            pools = {name: (await client.read_work_pool(name)).type for name in POOLS}
+    return {"deployments": deployments, "flows": flows, "pools": pools}
+
+
+def test_deploy_yaml_on_a_real_server(prefect_api, tmp_path):
+    api, env = prefect_api
+    env = {
+        **env,
+        "FRAGTRACK_ARCHIVE": str(tmp_path / "archive"),
+        "FRAGTRACK_STORE": "s3://results/fragtrack",
+        "FRAGTRACK_PROJECT_DIR": str(REPO),
+        "FRAGTRACK_S3_ENDPOINT": "http://minio.local:9000",
+    }
+    for name, kind in POOLS.items():
+        _prefect(env, "work-pool", "create", name, "--type", kind)
+    _prefect(env, "--no-prompt", "deploy", "--all", "--prefect-file", "deploy.yaml")
+
+    found = asyncio.run(_deployments(api))
+    assert found["pools"] == POOLS
+    by_name = {d.name: d for d in found["deployments"]}
+    assert set(by_name) == {
+        "archive-nightly",
+        "rerun-failed",
+        "archive-docker",
+        "archive-kubernetes-gpu",
+    }
+    archive_parameters = {
+        "archive_url": str(tmp_path / "archive"),
+        "store_url": "s3://results/fragtrack",
+        "max_concurrent": 4,
+    }
+    nightly = by_name["archive-nightly"]
+    assert found["flows"][nightly.flow_id] == "fragtrack-archive"
+    assert nightly.entrypoint == "flows/archive.py:archive_flow"
+    assert nightly.work_pool_name == "fragtrack-process"
+    assert nightly.parameters == archive_parameters
+    assert [(s.schedule.cron, s.schedule.timezone, s.active) for s in nightly.schedules] == [
+        ("0 2 * * *", "UTC", True)
+    ]
+    assert nightly.pull_steps == [
+        {"prefect.deployments.steps.set_working_directory": {"directory": str(REPO)}}
+    ]
+    rerun = by_name["rerun-failed"]
+    assert found["flows"][rerun.flow_id] == "fragtrack-rerun"
+    assert rerun.parameters == {"store_url": "s3://results/fragtrack", "failed_only": True}
+    assert rerun.schedules == []
+
+    version = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
+    docker = by_name["archive-docker"]
+    kubernetes = by_name["archive-kubernetes-gpu"]
+    assert docker.work_pool_name == "fragtrack-docker"
+    assert kubernetes.work_pool_name == "fragtrack-kubernetes"
+    assert docker.job_variables["image"] == f"fragtrack/worker-cpu:{version}"
+    assert kubernetes.job_variables["image"] == f"fragtrack/worker-gpu:{version}"
+    for deployment in (docker, kubernetes):
+        assert deployment.parameters == archive_parameters
+        assert deployment.job_variables["env"] == {
+            "FRAGTRACK_S3_ENDPOINT": "http://minio.local:9000"
+        }
+        assert deployment.pull_steps == [
+            {"prefect.deployments.steps.set_working_directory": {"directory": "/opt/fragtrack"}}
+        ]
+    assert [s.active for s in docker.schedules] == [False]  # one nightly schedule is on
