@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "fragtrack.commands.info",
     "fragtrack.commands.synth",
     "fragtrack.commands.demo",
+    "fragtrack.commands.calibrate",
 )
 
 EXIT_INPUT_ERROR = 2

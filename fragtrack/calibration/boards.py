@@ -65,7 +65,9 @@ def _blob_detector(image: np.ndarray) -> cv2.SimpleBlobDetector:
     return cv2.SimpleBlobDetector_create(params)
 
 
-def detect_board(image: np.ndarray, board: BoardSpec) -> np.ndarray | None:
+def detect_board(
+    image: np.ndarray, board: BoardSpec, *, subpix_half_window: int | None = None
+) -> np.ndarray | None:
     """Sub-pixel board points of one image.
 
     Parameters
@@ -74,19 +76,30 @@ def detect_board(image: np.ndarray, board: BoardSpec) -> np.ndarray | None:
         The image (8 or 16 bit).
     board : BoardSpec
         What to look for.
+    subpix_half_window : int, optional
+        Half size of ``cornerSubPix``'s window (chessboards). Default: 40 % of the smallest
+        corner spacing, 3–11 px. A window reaching past half the spacing takes in the
+        neighbouring corners and biases the result (OpenCV's samples use 11 whatever the
+        spacing, which is what makes ``left02.jpg`` of their stereo set an outlier view).
 
     Returns
     -------
     (N, 2) ndarray or None
         Pixel coordinates in OpenCV's order, or ``None`` when the whole board was not found.
     """
+    if subpix_half_window is not None and subpix_half_window < 1:
+        raise InputError(f"is {subpix_half_window}", field="subpix_half_window", expected="≥ 1")
     gray = to_gray8(image)
     size = board.pattern_size
     if board.pattern == "chessboard":
         flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
         found, corners = cv2.findChessboardCorners(gray, size, flags=flags)
         if found:
-            half = _subpix_half_window(corners, board)
+            half = (
+                _subpix_half_window(corners, board)
+                if subpix_half_window is None
+                else int(subpix_half_window)
+            )
             criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
             corners = cv2.cornerSubPix(gray, corners, (half, half), (-1, -1), criteria)
             return corners.reshape(-1, 2).astype(np.float64)

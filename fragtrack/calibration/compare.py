@@ -50,3 +50,25 @@ def direction_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     b = np.asarray(b, dtype=np.float64)
     cos = float(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)))
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def residual_distortion_px(estimated: Camera, true: Camera, step_px: float = 16.0) -> float:
+    """Largest distortion error left after the linear part of the two models is removed, px.
+
+    Every grid pixel ``u`` is undistorted by both cameras into ideal pixels ``p_true(u)`` and
+    ``p_est(u)`` (each with its own K). The two ideal images of the same pixels differ by a
+    homography where the models differ only by K (focal length, principal point — reported
+    separately) or by a small rotation of the camera frame (absorbed by the pose); what a
+    best-fitting homography ``H`` cannot explain is the error of the distortion model. The
+    result is ``max_u ‖H p_true(u) − p_est(u)‖`` over a grid spanning the whole image.
+    """
+    import cv2
+
+    if (estimated.width, estimated.height) != (true.width, true.height):
+        raise InputError("image sizes differ", field="estimated", expected="the true size")
+    grid = pixel_grid(true, step_px)
+    p_true = undistort_points(true, grid)
+    p_est = undistort_points(estimated, grid)
+    homography, _ = cv2.findHomography(p_true, p_est, 0)
+    mapped = cv2.perspectiveTransform(p_true.reshape(-1, 1, 2), homography).reshape(-1, 2)
+    return float(np.max(np.linalg.norm(mapped - p_est, axis=1)))

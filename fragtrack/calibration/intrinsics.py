@@ -62,6 +62,8 @@ class IntrinsicCalibration:
         Board pose of every used view.
     n_points : int
         Points in the final adjustment.
+    k3_fixed : bool
+        Whether ``k3`` was held at 0 (its std is then 0).
     """
 
     camera: Camera
@@ -74,6 +76,7 @@ class IntrinsicCalibration:
     object_point_rms_mm: np.ndarray | None
     cam_from_board: dict[str, np.ndarray] = field(repr=False)
     n_points: int = 0
+    k3_fixed: bool = False
 
     def to_dict(self) -> dict[str, object]:
         """Plain mapping (JSON/YAML types) in the layout of the ``--json`` output."""
@@ -91,6 +94,7 @@ class IntrinsicCalibration:
             "rejected_why": dict(self.rejected),
             "std": dict(self.std),
             "n_points": self.n_points,
+            "k3_fixed": self.k3_fixed,
         }
         if self.object_point_rms_mm is not None:
             out["object_point_rms_mm"] = dict(
@@ -166,7 +170,8 @@ def calibrate_intrinsics(
     names: Sequence[str] | None = None,
     camera_id: str = "cam0",
     pixel_size_mm: float | None = None,
-    fix_k3: bool = False,
+    fix_k3: bool | None = None,
+    k3_significance: float = 3.0,
     mad_k: float = 3.0,
     ratio_k: float = 2.0,
     min_views: int = 3,
@@ -188,8 +193,13 @@ def calibrate_intrinsics(
         Id of the returned camera.
     pixel_size_mm : float, optional
         Passed to the camera record.
-    fix_k3 : bool
-        Hold ``k3`` at zero (for few or narrow views).
+    fix_k3 : bool or None
+        True holds ``k3`` at zero, False always estimates it; None (default) estimates it and
+        drops it again (refit with ``k3 = 0``) when it is not significant,
+        ``|k3| < k3_significance · σ(k3)`` — for narrow-angle lenses ``k3`` is not determined
+        and, left free, bends the model at the image corners where no board point reaches.
+    k3_significance : float
+        Significance threshold of the test above, in standard deviations.
     mad_k, ratio_k : float
         Outlier thresholds (module docstring).
     min_views : int
@@ -229,7 +239,6 @@ def calibrate_intrinsics(
             rejected[name] = f"{len(array)} points instead of {board.n_points}"
             continue
         detected[name] = array
-    flags = _flags(fix_k3)
     active = list(detected)
 
     def too_few() -> CalibrationError:
@@ -240,6 +249,8 @@ def calibrate_intrinsics(
 
     if len(active) < min_views:
         raise too_few()
+    k3_free = fix_k3 is None or not fix_k3
+    flags = _flags(not k3_free)
     while True:
         _, K, dist, rvecs, tvecs, std, _, _ = _fit(
             object_points, [detected[n] for n in active], (width, height), flags
@@ -254,15 +265,22 @@ def calibrate_intrinsics(
         mad = 1.4826 * float(np.median(np.abs(errors - median)))
         threshold = max(median + mad_k * mad, ratio_k * median)
         worst = int(np.argmax(errors))
-        if errors[worst] <= threshold or len(active) <= min_views:
-            break
-        rejected[active[worst]] = (
-            f"outlier view: reprojection RMS {errors[worst]:.3f} px > {threshold:.3f} px "
-            f"(max of median {median:.3f} + {mad_k:g}·MAD and {ratio_k:g}× median)"
-        )
-        active.pop(worst)
-        if len(active) < min_views:
-            raise too_few()
+        if errors[worst] > threshold and len(active) > min_views:
+            rejected[active[worst]] = (
+                f"outlier view: reprojection RMS {errors[worst]:.3f} px > {threshold:.3f} px "
+                f"(max of median {median:.3f} + {mad_k:g}·MAD and {ratio_k:g}× median)"
+            )
+            active.pop(worst)
+            if len(active) < min_views:
+                raise too_few()
+            continue
+        k3, k3_std = float(np.ravel(dist)[4]), float(np.ravel(std)[8])
+        if fix_k3 is None and k3_free and abs(k3) < k3_significance * k3_std:
+            # k3 is not significant: refit without it (it only adds noise at the corners).
+            k3_free = False
+            flags = _flags(True)
+            continue
+        break
     dist5 = np.asarray(dist, dtype=np.float64).ravel()[:5]
     camera = Camera(
         camera_id=camera_id,
@@ -277,7 +295,7 @@ def calibrate_intrinsics(
     )
     n_points = board.n_points * len(active)
     residual_ss = float(np.sum(errors**2) * board.n_points)
-    n_unknowns = (8 if fix_k3 else 9) + 6 * len(active)
+    n_unknowns = (9 if k3_free else 8) + 6 * len(active)
     sigma0 = float(np.sqrt(residual_ss / (2 * n_points - n_unknowns)))
     std = np.asarray(std, dtype=np.float64).ravel()
     std_map = {name: float(std[i]) for i, name in enumerate(PARAMETER_NAMES)}
@@ -309,4 +327,5 @@ def calibrate_intrinsics(
         object_point_rms_mm=object_rms,
         cam_from_board=poses,
         n_points=n_points,
+        k3_fixed=not k3_free,
     )
