@@ -16,7 +16,7 @@ from typing import Any
 
 from prefect import flow
 
-from fragtrack.config import PipelineConfig, config_from_dict
+from fragtrack.config import OrchestrationConfig, PipelineConfig, config_from_dict
 from fragtrack.errors import ArchiveError, FragtrackError, StoreError
 from fragtrack.io.experiment_spec import EXPERIMENT_FILE
 from fragtrack.io.manifest import digest_path, mark_entry, write_manifest_snapshot
@@ -48,6 +48,49 @@ def experiment_id_of(folder: str | Path) -> str:
 def pipeline_config(config: dict[str, Any] | None) -> PipelineConfig:
     """The flow parameter ``config`` (a partial mapping) as a checked PipelineConfig."""
     return config_from_dict(PipelineConfig, config or {}, source="flow parameter 'config'")
+
+
+def task_runner_for(settings: OrchestrationConfig) -> Any:
+    """The experiment flow's task runner: None (Prefect's thread pool) or a DaskTaskRunner on
+    ``dask_address``, or on a local cluster of ``dask_workers`` processes when it is empty."""
+    if settings.task_runner == "threads":
+        return None
+    from prefect_dask import DaskTaskRunner
+
+    if settings.dask_address:
+        return DaskTaskRunner(address=settings.dask_address)
+    return DaskTaskRunner(
+        cluster_class="distributed.LocalCluster",
+        cluster_kwargs={
+            "n_workers": settings.dask_workers,
+            "threads_per_worker": 1,
+            "processes": True,
+            "dashboard_address": None,
+        },
+    )
+
+
+def run_experiment_flow(
+    experiment_dir: str,
+    store_url: str,
+    experiment_id: str,
+    storage_options: dict[str, Any] | None = None,
+    config: dict[str, Any] | None = None,
+) -> Any:
+    """Run :func:`experiment_flow` with the task runner its configuration asks for; returns
+    the final Prefect state (never raises for a failed experiment)."""
+    runner = task_runner_for(pipeline_config(config).orchestration)
+    configured = (
+        experiment_flow if runner is None else experiment_flow.with_options(task_runner=runner)
+    )
+    return configured(
+        experiment_dir=experiment_dir,
+        store_url=store_url,
+        experiment_id=experiment_id,
+        storage_options=storage_options,
+        config=config,
+        return_state=True,
+    )
 
 
 @flow(name="fragtrack-experiment", flow_run_name="experiment-{experiment_id}")

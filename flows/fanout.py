@@ -10,7 +10,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import PrefectFuture, as_completed
 
-from flows.experiment import experiment_flow
+from flows.experiment import run_experiment_flow
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from tasks.artifacts import Progress
@@ -42,13 +42,12 @@ def run_experiment(
     dict
         ``experiment_id``, ``folder``, ``status`` (completed | failed) and ``error``.
     """
-    state = experiment_flow(
+    state = run_experiment_flow(
         experiment_dir=job.folder,
         store_url=store_spec["url"],
         experiment_id=job.experiment_id,
         storage_options=store_spec["storage_options"],
         config=config,
-        return_state=True,
     )
     result = {"experiment_id": job.experiment_id, "folder": job.folder}
     if state.is_completed():
