@@ -1,0 +1,124 @@
+"""How far the triangulated silhouette centroids sit from the true centre of mass.
+
+Silhouette centroids of two views are not projections of one 3D point (issue 4, item 3). This
+benchmark renders single-fragment synthetic experiments (:mod:`fragtrack.synth`, ``clean``
+scenario, 1024², sensor noise), segments both views by background subtraction, triangulates
+the two detection centroids and compares the point with the fragment's true centre of mass
+(the pose translation). The same is done with the renderer's true instance masks (pixel-centre
+centroids), which separates the geometric offset from segmentation error.
+
+Run: ``.venv/bin/python -m benchmarks.bench_centroid_offset [--experiments N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pandas as pd
+
+from fragtrack.config import SegmentationConfig, SynthConfig
+from fragtrack.segmentation import build_background, segment_frames
+from fragtrack.synth.experiment import plan_experiment, render_background, render_frame
+from fragtrack.triangulation import triangulate_pixels
+
+_FRAMES = (0, 100, 199)
+_BACKGROUND_FRAMES = 4
+
+
+def measure(seed: int) -> list[dict[str, object]]:
+    """Offsets of one single-fragment experiment at a few frames."""
+    config = SynthConfig(fragments=1, frames=200, size_px=1024, scenario="clean")
+    plan = plan_experiment(f"offset{seed}", config, seed)
+    cam_a, cam_b = plan.rig.cameras
+    fragment = plan.fragments[0]
+    centroids: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+    for camera in (cam_a, cam_b):
+        background = np.stack(
+            [render_background(plan, camera.camera_id, i) for i in range(_BACKGROUND_FRAMES)]
+        )
+        model = build_background(background, bit_depth=config.bit_depth)
+        per_frame = {}
+        for frame in _FRAMES:
+            rendered = render_frame(plan, camera.camera_id, frame)
+            detections = segment_frames(
+                rendered.image[None],
+                [frame],
+                model,
+                SegmentationConfig(),
+                camera_id=camera.camera_id,
+                experiment_id=plan.experiment_id,
+                fps=config.fps,
+            )
+            truth = [row for row in rendered.projections if row["fragment_id"] == 1]
+            if len(detections) == 0 or not truth or truth[0]["truncated"]:
+                continue
+            best = detections.loc[detections.area_px.idxmax()]
+            per_frame[frame] = (
+                np.array([best.u_px, best.v_px]),
+                np.array([truth[0]["u_px"], truth[0]["v_px"]]),
+            )
+        centroids[camera.camera_id] = per_frame
+    rows = []
+    for frame in _FRAMES:
+        if frame not in centroids[cam_a.camera_id] or frame not in centroids[cam_b.camera_id]:
+            continue
+        (det_a, mask_a), (det_b, mask_b) = (
+            centroids[cam_a.camera_id][frame],
+            centroids[cam_b.camera_id][frame],
+        )
+        com = plan.poses(frame)[0][:3, 3]
+        measured = triangulate_pixels(cam_a, det_a, cam_b, det_b)["points"][0]
+        from_masks = triangulate_pixels(cam_a, mask_a, cam_b, mask_b)["points"][0]
+        diameter = fragment.shape.equivalent_diameter_mm
+        rows.append(
+            {
+                "seed": seed,
+                "frame": frame,
+                "kind": fragment.shape.kind,
+                "diameter_mm": diameter,
+                "offset_mm": float(np.linalg.norm(measured - com)),
+                "offset_pct": float(100 * np.linalg.norm(measured - com) / diameter),
+                "mask_offset_mm": float(np.linalg.norm(from_masks - com)),
+                "segmentation_mm": float(np.linalg.norm(measured - from_masks)),
+                "offset_x_mm": float(measured[0] - com[0]),
+                "offset_y_mm": float(measured[1] - com[1]),
+                "offset_z_mm": float(measured[2] - com[2]),
+            }
+        )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--experiments", type=int, default=24)
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    rows = [row for seed in range(args.experiments) for row in measure(seed)]
+    table = pd.DataFrame(rows)
+    elapsed = time.perf_counter() - start
+    print(f"{len(table)} views of {table.seed.nunique()} fragments ({elapsed:.0f} s)")
+    print(
+        f"equivalent diameter: median {table.diameter_mm.median():.1f} mm "
+        f"({table.diameter_mm.min():.1f}–{table.diameter_mm.max():.1f})"
+    )
+    for name, group in [("all", table), *table.groupby("kind")]:
+        print(
+            f"{name:>13}: n={len(group):3d}  offset median {group.offset_mm.median():.3f} mm "
+            f"(p90 {group.offset_mm.quantile(0.9):.3f})  "
+            f"{group.offset_pct.median():.2f} % of diameter "
+            f"(p90 {group.offset_pct.quantile(0.9):.2f})"
+            f"  true-mask offset median {group.mask_offset_mm.median():.3f} mm  "
+            f"segmentation part median {group.segmentation_mm.median():.3f} mm"
+        )
+    spread = table.groupby("seed")[["offset_x_mm", "offset_y_mm", "offset_z_mm"]].std()
+    print(
+        f"offset change between frames of one fragment (std per axis, median): "
+        f"{float(np.median(spread.to_numpy())):.3f} mm"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
