@@ -278,6 +278,16 @@ YAML_ERRORS = {
     ),
     "schema version": (lambda d: d.update(schema_version=2), "schema_version", "expected 1"),
     "notes not text": (lambda d: d.update(notes=["a"]), "notes", "a string"),
+    "gravity in m/s2": (
+        lambda d: d.update(gravity_rig_mm_s2=[0, 9.81, 0]),
+        "gravity_rig_mm_s2",
+        "not a unit vector or m/s²",
+    ),
+    "gravity shape": (
+        lambda d: d.update(gravity_rig_mm_s2=[0, 9810]),
+        "gravity_rig_mm_s2",
+        "[gx, gy, gz]",
+    ),
 }
 
 
@@ -548,3 +558,11 @@ def test_write_experiment_yaml_accepts_numpy_and_paths(tmp_path: Path) -> None:
     assert written["fps"] == 12500.0 and written["frame_range"] == [0, 9]
     assert written["cameras"][0]["frames"] == "cameras/cam0/frames"
     assert data["frame_range"] == original["frame_range"]  # the caller's mapping is untouched
+
+
+def test_gravity_default_and_explicit(experiment_folder: Path) -> None:
+    assert open_experiment(experiment_folder).gravity_rig_mm_s2 == (0.0, 9806.65, 0.0)
+    data = load(experiment_folder)
+    data["gravity_rig_mm_s2"] = [9810.0, 0.0, 0.0]
+    (experiment_folder / "experiment.yaml").write_text(yaml.safe_dump(data))
+    assert open_experiment(experiment_folder).gravity_rig_mm_s2 == (9810.0, 0.0, 0.0)
