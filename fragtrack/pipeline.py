@@ -32,6 +32,7 @@ from fragtrack.tracking import track_points
 from fragtrack.triangulation import triangulate_matches
 
 DEFAULT_CHUNK = 50
+_MAX_LISTED = 10
 
 Progress = Callable[[int], None]
 """Called with the number of frames just segmented (for a progress bar)."""
@@ -65,7 +66,7 @@ def background_model(
 
 
 def _read_chunk(
-    source: FrameSource, numbers: list[int], camera_id: str, problems: list[str]
+    source: FrameSource, numbers: list[int], skipped: dict[int, str]
 ) -> tuple[np.ndarray, list[int]]:
     frames, kept = [], []
     for number in numbers:
@@ -73,7 +74,7 @@ def _read_chunk(
             frames.append(source.read(number))
             kept.append(number)
         except FrameReadError as exc:
-            problems.append(f"camera {camera_id}: frame {number} skipped: {exc}")
+            skipped[number] = str(exc)
     if not frames:
         return np.empty((0, source.height, source.width), dtype=source.dtype), kept
     return np.stack(frames), kept
@@ -101,11 +102,11 @@ def segment_camera(
         raise InputError(f"is {chunk_size}", field="chunk_size", expected="≥ 1")
     model = model or background_model(experiment, camera_id, config)
     source = experiment.frames(camera_id)
-    problems: list[str] = []
+    skipped: dict[int, str] = {}
     tables = []
     numbers = list(experiment.frame_numbers)
     for start in range(0, len(numbers), chunk_size):
-        frames, kept = _read_chunk(source, numbers[start : start + chunk_size], camera_id, problems)
+        frames, kept = _read_chunk(source, numbers[start : start + chunk_size], skipped)
         tables.append(
             segment_frames(
                 frames,
@@ -121,6 +122,13 @@ def segment_camera(
             progress(len(numbers[start : start + chunk_size]))
     tables = [table for table in tables if len(table)]
     detections = pd.concat(tables, ignore_index=True) if tables else empty(DETECTIONS)
+    problems = [f"camera {camera_id}: frame {n} skipped: {why}" for n, why in skipped.items()]
+    if len(problems) > _MAX_LISTED:
+        listed = ", ".join(str(n) for n in list(skipped)[:_MAX_LISTED])
+        problems = [
+            f"camera {camera_id}: {len(skipped)} frames skipped ({listed}, …); the first: "
+            f"{next(iter(skipped.values()))}"
+        ]
     return detections, problems
 
 

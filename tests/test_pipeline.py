@@ -13,7 +13,7 @@ from fragtrack.pipeline import save_tracking, track_experiment
 from fragtrack.schema import TRACKS
 from fragtrack.synth.archive import synthesize_archive
 
-N_FRAMES = 40
+N_FRAMES = 32
 BAD_FRAME = 17
 
 
@@ -23,7 +23,7 @@ def archive(tmp_path_factory):
         experiments=1,
         fragments=3,
         frames=N_FRAMES,
-        size_px=384,
+        size_px=320,
         board_views=1,
         sphere_views=1,
         background_frames=5,
