@@ -22,12 +22,13 @@ bright disc) on a dark backdrop.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
 from scipy.special import erf
 
-from fragtrack.camera import pixels_to_normalized, project, unproject
+from fragtrack.camera import pixels_to_normalized, project
 from fragtrack.errors import InputError
 from fragtrack.records import Camera, Rig
 
@@ -146,6 +147,25 @@ def _pixel_grid(camera: Camera) -> np.ndarray:
     return np.column_stack([u.ravel(), v.ravel()])
 
 
+@lru_cache(maxsize=4)
+def _normalized_grid_cached(key: tuple[float, ...]) -> np.ndarray:
+    width, height, fx, fy, cx, cy, *dist = key
+    camera = Camera("grid", int(width), int(height), fx, fy, cx, cy, dist=dist)
+    grid = pixels_to_normalized(camera, _pixel_grid(camera))
+    grid.setflags(write=False)
+    return grid
+
+
+def _normalized_grid(camera: Camera) -> np.ndarray:
+    """(H·W, 2) undistorted normalized coordinates of every pixel (cached per intrinsics).
+
+    Undistorting every pixel is most of a rendering's cost and the same for every image of one
+    camera.
+    """
+    key = (camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy)
+    return _normalized_grid_cached(key + tuple(float(v) for v in camera.dist))
+
+
 def _quantize(
     value: np.ndarray, bit_depth: int, noise_sigma: float, rng: np.random.Generator
 ) -> np.ndarray:
@@ -249,7 +269,7 @@ def render_board_image(
         raise InputError(f"is {blur_sigma_px}", field="blur_sigma_px", expected="≥ 0")
     sigma_px = _edge_sigma(blur_sigma_px)
     shape = (camera.height, camera.width)
-    xy = pixels_to_normalized(camera, _pixel_grid(camera))
+    xy = _normalized_grid(camera)
     homography = np.column_stack([pose[:3, 0], pose[:3, 1], pose[:3, 3]])
     rays = np.column_stack([xy, np.ones(len(xy))])
     board_h = np.linalg.solve(homography, rays.T).T
@@ -314,7 +334,8 @@ def _sample_board_pose(
     rng: np.random.Generator,
     centre_frac: tuple[float, float],
     max_tilt_deg: float,
-    fill: tuple[float, float] = (0.55, 0.85),
+    fill: tuple[float, float] = (0.8, 1.2),
+    max_roll_deg: float = 25.0,
 ) -> np.ndarray:
     """A board pose whose whole plate is inside the image, centred near ``centre_frac``."""
     corners = _plate_corners(board)
@@ -327,7 +348,7 @@ def _sample_board_pose(
         shrink = 1.0 - 0.5 * attempt / _MAX_POSE_TRIES
         tilt = np.deg2rad(rng.uniform(0.3, 1.0) * max_tilt_deg)
         phi = rng.uniform(0.0, 2.0 * np.pi)
-        roll = np.deg2rad(rng.uniform(-25.0, 25.0))
+        roll = np.deg2rad(rng.uniform(-max_roll_deg, max_roll_deg))
         rotation = _rotation(np.array([np.cos(phi), np.sin(phi), 0.0]) * tilt) @ _rotation(
             np.array([0.0, 0.0, roll])
         )
@@ -372,7 +393,7 @@ def render_board_views(
     noise_sigma: float = 0.004,
     blur_sigma_px: float = DEFAULT_BLUR_PX,
     max_tilt_deg: float = 45.0,
-    fill: tuple[float, float] = (0.55, 0.85),
+    fill: tuple[float, float] = (0.8, 1.2),
 ) -> list[TargetView]:
     """Render ``n_views`` images of ``board`` in varied poses, seen by ``camera``.
 
@@ -625,7 +646,12 @@ def render_sphere_image(
     radius = 0.5 * diameter_mm
     sigma_px = _edge_sigma(blur_sigma_px)
     shape = (camera.height, camera.width)
-    origin, directions = unproject(camera, _pixel_grid(camera))
+    xy = _normalized_grid(camera)
+    directions_cam = np.column_stack([xy, np.ones(len(xy))])
+    directions_cam /= np.linalg.norm(directions_cam, axis=1, keepdims=True)
+    # The same rays as fragtrack.camera.unproject, from the cached undistorted pixel grid.
+    directions = directions_cam @ camera.rotation_cam_from_rig
+    origin = camera.center_rig_mm
     coverage = np.zeros(shape)
     pixel_angle = 1.0 / min(camera.fx, camera.fy)
     for centre in centres:
