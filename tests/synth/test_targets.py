@@ -110,10 +110,8 @@ def test_bit_depth_and_bad_arguments() -> None:
         render_board_views(camera, board, 1, np.random.default_rng(1), bit_depth=10)
     with pytest.raises(InputError, match="n_views"):
         render_board_views(camera, board, 0, np.random.default_rng(1))
-    with pytest.raises(InputError, match="board"):
-        render_board_views(
-            camera, BoardSpec("chessboard", 9, 6, 200.0), 1, np.random.default_rng(1)
-        )
+    with pytest.raises(InputError, match="max_tilt_deg"):
+        render_board_views(camera, board, 1, np.random.default_rng(1), max_tilt_deg=85.0)
 
 
 def test_sphere_layout_is_spread_visible_and_not_coplanar(rig) -> None:
