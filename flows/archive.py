@@ -57,6 +57,7 @@ def archive_jobs(
                     "folder": str(path),
                     "status": "failed",
                     "error": error,
+                    "cached": False,
                 }
             )
     return jobs, refused

@@ -10,6 +10,7 @@ references' ``outputs``) as its input digests.
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 from typing import Any
@@ -19,13 +20,59 @@ from prefect import flow
 from fragtrack.config import OrchestrationConfig, PipelineConfig, config_from_dict
 from fragtrack.errors import ArchiveError, FragtrackError, StoreError
 from fragtrack.io.experiment_spec import EXPERIMENT_FILE
-from fragtrack.io.manifest import digest_path, mark_entry, write_manifest_snapshot
+from fragtrack.io.manifest import (
+    cache_key,
+    digest_path,
+    fresh_entry,
+    mark_entry,
+    read_manifest,
+    record_stage,
+    stage_code_version,
+    write_manifest_snapshot,
+)
 from fragtrack.io.store import ArtifactStore, check_experiment_id
 from fragtrack.io.yamlfile import read_yaml_mapping
 from tasks.artifacts import publish_experiment
 from tasks.steps import submit_step
 from tasks.validate import STAGE as VALIDATE
 from tasks.validate import validate_experiment
+
+RUN_STAGE = "run"
+"""The manifest entry of a whole experiment run (its key covers every step)."""
+STEP_FUNCTIONS: tuple[Any, ...] = (validate_experiment,)
+"""Every step function the flow runs: their code versions are part of the run's key."""
+
+
+def _result_config(settings: PipelineConfig) -> dict[str, Any]:
+    """The configuration that can change results (how the flow is orchestrated cannot)."""
+    config = dataclasses.asdict(settings)
+    config.pop("orchestration", None)
+    return config
+
+
+def run_key(experiment_dir: str, settings: PipelineConfig) -> tuple[str, dict[str, str]]:
+    """The cache key of a whole experiment run and its input digests.
+
+    Equal keys mean the same experiment folder (by ``orchestration.digest_mode``), the same
+    result configuration and the same code of every step, so the same results.
+    """
+    digests = {"experiment": digest_path(experiment_dir, mode=settings.orchestration.digest_mode)}
+    version = "|".join(stage_code_version(func) for func in STEP_FUNCTIONS)
+    return cache_key(RUN_STAGE, version, _result_config(settings), digests), digests
+
+
+def run_is_fresh(
+    store: ArtifactStore, experiment_id: str, experiment_dir: str, config: dict[str, Any] | None
+) -> bool:
+    """True when the experiment's last run completed with today's key, every entry of its
+    manifest is complete and its outputs are still stored: nothing to do, no flow run needed."""
+    try:
+        key, _ = run_key(experiment_dir, pipeline_config(config))
+    except StoreError:  # the folder is gone: let the run record that
+        return False
+    if fresh_entry(store, experiment_id, RUN_STAGE, None, key) is None:
+        return False
+    return read_manifest(store, experiment_id).status == "completed"
 
 
 def experiment_id_of(folder: str | Path) -> str:
@@ -126,25 +173,34 @@ def experiment_flow(
     references: dict[str, Any] = {}
     try:
         try:
-            digests = {
-                "experiment": digest_path(experiment_dir, mode=settings.orchestration.digest_mode)
-            }
+            key, digests = run_key(experiment_dir, settings)
         except StoreError as exc:
             mark_entry(
                 store, experiment_id, VALIDATE, "failed", error=str(exc), source=experiment_dir
             )
             raise ArchiveError("experiment folder not found", path=experiment_dir) from exc
-        validated = submit_step(
-            validate_experiment,
-            stage=VALIDATE,
-            store=store,
-            experiment_id=experiment_id,
+        with record_stage(
+            store,
+            experiment_id,
+            RUN_STAGE,
+            config=_result_config(settings),
             input_digests=digests,
+            cache_key=key,
             source=experiment_dir,
-            inputs={"experiment_dir": experiment_dir, "experiment_id": experiment_id},
-            orchestration=settings.orchestration,
-        )
-        references[VALIDATE] = validated.result()
+        ) as run:
+            validated = submit_step(
+                validate_experiment,
+                stage=VALIDATE,
+                store=store,
+                experiment_id=experiment_id,
+                input_digests=digests,
+                source=experiment_dir,
+                inputs={"experiment_dir": experiment_dir, "experiment_id": experiment_id},
+                orchestration=settings.orchestration,
+            )
+            references[VALIDATE] = validated.result()
+            for reference in references.values():
+                run.outputs_from(reference["outputs"])
     finally:
         manifest = write_manifest_snapshot(store, experiment_id)
         publish_experiment(store, manifest)

@@ -10,7 +10,7 @@ from prefect import task
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import PrefectFuture, as_completed
 
-from flows.experiment import run_experiment_flow
+from flows.experiment import RUN_STAGE, run_experiment_flow, run_is_fresh
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from tasks.artifacts import Progress
@@ -25,7 +25,7 @@ class ExperimentJob:
 
 
 def _reason(store: ArtifactStore, experiment_id: str, state: Any) -> str:
-    failed = read_manifest(store, experiment_id).failed()
+    failed = [e for e in read_manifest(store, experiment_id).failed() if e.stage != RUN_STAGE]
     if failed:
         return "; ".join(f"{entry.stage}: {entry.error}" for entry in failed)
     return str(getattr(state, "message", "") or "failed")
@@ -40,7 +40,8 @@ def run_experiment(
     Returns
     -------
     dict
-        ``experiment_id``, ``folder``, ``status`` (completed | failed) and ``error``.
+        ``experiment_id``, ``folder``, ``status`` (completed | failed), ``error`` and
+        ``cached`` (False: it ran).
     """
     state = run_experiment_flow(
         experiment_dir=job.folder,
@@ -49,7 +50,7 @@ def run_experiment(
         storage_options=store_spec["storage_options"],
         config=config,
     )
-    result = {"experiment_id": job.experiment_id, "folder": job.folder}
+    result = {"experiment_id": job.experiment_id, "folder": job.folder, "cached": False}
     if state.is_completed():
         return {**result, "status": "completed", "error": None}
     store = ArtifactStore(store_spec["url"], storage_options=store_spec["storage_options"])
@@ -65,7 +66,12 @@ def run_experiments(
     progress_key: str,
 ) -> list[dict[str, Any]]:
     """Run ``jobs`` with at most ``max_concurrent`` in flight (a sliding window); call inside a
-    flow. Results come back in the order of ``jobs``; a progress artifact follows them."""
+    flow. Results come back in the order of ``jobs``; a progress artifact follows them.
+
+    An experiment whose last run is fresh (:func:`flows.experiment.run_is_fresh`) starts no
+    flow run at all: its row says ``cached``. This is what makes the rerun of a finished
+    archive take seconds; inside a run, each step is cached on its own as well.
+    """
     if max_concurrent < 1:
         raise ValueError(f"max_concurrent is {max_concurrent}; expected at least 1")
     progress = Progress(progress_key, len(jobs), f"experiments done of {len(jobs)}")
@@ -75,10 +81,22 @@ def run_experiments(
     while pending or running:
         while pending and len(running) < max_concurrent:
             index, job = pending.pop(0)
+            if run_is_fresh(store, job.experiment_id, job.folder, config):
+                results[index] = {
+                    "experiment_id": job.experiment_id,
+                    "folder": job.folder,
+                    "cached": True,
+                    "status": "completed",
+                    "error": None,
+                }
+                progress.advance()
+                continue
             future = run_experiment.with_options(task_run_name=f"run-{job.experiment_id}").submit(
                 job, store.spec, config
             )
             running[future] = index
+        if not running:
+            continue
         finished = next(as_completed(list(running)))
         index = running.pop(finished)
         results[index] = finished.result()

@@ -37,6 +37,7 @@ def rerun_jobs(
                     "folder": "",
                     "status": "failed",
                     "error": "the manifest names no experiment folder to rerun from",
+                    "cached": False,
                 }
             )
             continue

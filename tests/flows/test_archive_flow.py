@@ -22,6 +22,7 @@ from prefect.client.schemas.filters import (
 )
 
 from flows.archive import archive_flow
+from flows.experiment import experiment_flow
 from flows.rerun import rerun_flow
 from fragtrack.config import OrchestrationConfig
 from fragtrack.errors import ArchiveError, StoreError
@@ -104,20 +105,26 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
         "experiment-exp-bad": "FAILED",
     }
 
-    # a second run of the unchanged archive recomputes nothing: Prefect serves the steps of
-    # the finished experiments from its cache, and their manifest entries are untouched
+    # a second run of the unchanged archive recomputes nothing: the finished experiments
+    # start no flow run at all (their run entries are fresh), their entries are untouched
     second = archive_flow(
         archive_url=str(archive), store_url=store_url, max_concurrent=2, return_state=True
     )
-    assert second.result()["completed"] == 2
-    children = _child_runs(second.state_details.flow_run_id)
-    steps = {
-        run.name: run.state.name
-        for run in _task_runs([c.id for c in children])
-        if run.name.startswith("validate-")
+    rows = {row["experiment_id"]: row for row in second.result()["results"]}
+    assert {k: (r["status"], r["cached"]) for k, r in rows.items()} == {
+        "exp-a": ("completed", True),
+        "exp-b": ("completed", True),
+        "exp-bad": ("failed", False),
     }
-    assert steps["validate-exp-a"] == steps["validate-exp-b"] == "Cached"
-    assert steps["validate-exp-bad"] == "Failed"
+    children = _child_runs(second.state_details.flow_run_id)
+    assert [run.name for run in children] == ["experiment-exp-bad"]
+    assert read_entry(store, "exp-a", "validate") == first_a
+    # run exp-a's flow itself again: Prefect serves its step from the cache (state Cached)
+    again = experiment_flow(
+        str(archive / "2026-01" / "exp-a"), store_url, "exp-a", return_state=True
+    )
+    steps = {run.name: run.state.name for run in _task_runs([again.state_details.flow_run_id])}
+    assert steps == {"validate-exp-a": "Cached"}
     assert read_entry(store, "exp-a", "validate") == first_a
 
     # fix the broken experiment, rerun what failed: only exp-bad runs, and now completes
