@@ -313,11 +313,6 @@ def _rotation(axis_angle: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * kx + (1.0 - np.cos(angle)) * kx @ kx
 
 
-def _plate_corners(board: BoardSpec) -> np.ndarray:
-    x0, x1, y0, y1 = board.plate_extent_mm()
-    return np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
-
-
 def _inside_image(camera: Camera, uv: np.ndarray, depth: np.ndarray, margin: float) -> bool:
     return bool(
         np.all(depth > 0)
@@ -326,6 +321,50 @@ def _inside_image(camera: Camera, uv: np.ndarray, depth: np.ndarray, margin: flo
         and np.all(uv[:, 1] >= margin)
         and np.all(uv[:, 1] <= camera.height - 1 - margin)
     )
+
+
+def _pattern_corners(board: BoardSpec) -> np.ndarray:
+    """(4, 3) rectangle that must be in view: the pattern and half a square of white around.
+
+    (The rest of the plate's white margin may leave the image, so that the pattern can reach
+    the image corners, where distortion is largest.)
+    """
+    s = board.square_mm
+    points = board.object_points()
+    reach = 1.5 * s if board.pattern == "chessboard" else board.circle_radius_mm + 0.5 * s
+    x0, x1 = points[:, 0].min() - reach, points[:, 0].max() + reach
+    y0, y1 = points[:, 1].min() - reach, points[:, 1].max() + reach
+    return np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
+
+
+def _push_to_border(
+    camera: Camera,
+    rotation: np.ndarray,
+    translation: np.ndarray,
+    corners: np.ndarray,
+    centre_frac: tuple[float, float],
+    mm_per_px: float,
+) -> np.ndarray:
+    """Slide the board parallel to the image towards the side/corner ``centre_frac`` names.
+
+    Off-centre grid cells push the pattern until it touches the image border (3 px margin),
+    so that the views reach the image corners, where distortion is largest.
+    """
+    direction = np.array(
+        [np.sign(round(centre_frac[0] - 0.5, 6)), np.sign(round(centre_frac[1] - 0.5, 6)), 0.0]
+    )
+    if not np.any(direction):
+        return translation
+    low, high = 0.0, float(max(camera.width, camera.height))
+    for _ in range(14):
+        mid = 0.5 * (low + high)
+        moved = translation + direction * mid * mm_per_px
+        uv, depth = project(camera.with_pose(rotation, moved), corners, return_depth=True)
+        if _inside_image(camera, uv, depth, margin=3.0):
+            low = mid
+        else:
+            high = mid
+    return translation + direction * low * mm_per_px
 
 
 def _sample_board_pose(
@@ -337,8 +376,8 @@ def _sample_board_pose(
     fill: tuple[float, float] = (0.8, 1.2),
     max_roll_deg: float = 25.0,
 ) -> np.ndarray:
-    """A board pose whose whole plate is inside the image, centred near ``centre_frac``."""
-    corners = _plate_corners(board)
+    """A board pose with the whole pattern inside the image, centred near ``centre_frac``."""
+    corners = _pattern_corners(board)
     diagonal = float(np.linalg.norm(corners[2] - corners[0]))
     centre = corners.mean(axis=0)
     size = min(camera.width, camera.height)
@@ -371,6 +410,9 @@ def _sample_board_pose(
             pose_cam, np.vstack([corners, board.object_points()]), return_depth=True
         )
         if _inside_image(camera, uv, depth, margin=3.0):
+            translation = _push_to_border(
+                local, rotation, translation, corners, centre_frac, distance / f
+            )
             pose = np.eye(4)
             pose[:3, :3] = rotation
             pose[:3, 3] = translation
@@ -400,8 +442,9 @@ def render_board_views(
     Board centres cycle through a 3 × 3 grid of image positions (shuffled, jittered) so that
     the views together cover the image corners, where distortion is observable; tilts are
     between 30 % and 100 % of ``max_tilt_deg`` about a random in-plane axis, with ±25° of roll;
-    every view holds the whole plate. The plate's diagonal spans ``fill`` (a range of fractions)
-    of the image's smaller side.
+    every view holds the whole pattern with half a square of its white margin (the rest of the
+    plate may leave the image, so that the pattern reaches into the image corners). The
+    pattern's diagonal spans ``fill`` (a range of fractions) of the image's smaller side.
 
     Parameters
     ----------
@@ -422,7 +465,7 @@ def render_board_views(
     max_tilt_deg : float
         Largest tilt of the board plane against the camera.
     fill : (float, float)
-        Range of the plate diagonal's image size, as fractions of the image's smaller side.
+        Range of the pattern diagonal's image size, as fractions of the image's smaller side.
 
     Returns
     -------
@@ -433,7 +476,7 @@ def render_board_views(
         raise InputError(f"is {n_views!r}", field="n_views", expected="an integer ≥ 1")
     if not 0.0 < max_tilt_deg < 80.0:
         raise InputError(f"is {max_tilt_deg}", field="max_tilt_deg", expected="in (0, 80)")
-    grid = [(a, b) for a in (0.3, 0.5, 0.7) for b in (0.3, 0.5, 0.7)]
+    grid = [(a, b) for a in (0.25, 0.5, 0.75) for b in (0.25, 0.5, 0.75)]
     order = rng.permutation(len(grid))
     local = camera.with_pose(np.eye(3), np.zeros(3))
     object_points = board.object_points()
