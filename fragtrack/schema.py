@@ -263,6 +263,40 @@ TRACKS = TableSchema(
     ),
 )
 
+FRAGMENTS = TableSchema(
+    "fragments",
+    _columns(
+        ("experiment_id", "string", "experiment identifier"),
+        ("track_id", "int64", "fragment id (= track id)"),
+        ("status", "string", "ok | single_view | degenerate | no_frames | failed"),
+        ("error", "string", "why the status is not ok (empty when ok)"),
+        ("method", "string", "cones (viewing cones, perspective) | parallel (paper's extrusion)"),
+        ("frames_used", "int64", "frames whose hulls were intersected"),
+        ("reference_frame", "int64", "frame of the reference position; -1 without hull"),
+        ("volume_bound_mm3", "float64", "two-view hull volume: an upper bound"),
+        ("volume_bound_lo_mm3", "float64", "hull volume with contours eroded by the pixel band"),
+        ("volume_bound_hi_mm3", "float64", "hull volume with contours dilated: the bound"),
+        ("volume_mm3", "float64", "corrected estimate: shape prior's median ratio × hull"),
+        ("volume_lo_mm3", "float64", "90 % interval of the estimate, lower end"),
+        ("volume_hi_mm3", "float64", "90 % interval of the estimate, upper end"),
+        ("density_g_cm3", "float64", "material density used for the mass"),
+        ("mass_g", "float64", "density × volume_mm3"),
+        ("mass_lo_g", "float64", "density × volume_lo_mm3"),
+        ("mass_hi_g", "float64", "density × volume_hi_mm3"),
+        ("surface_area_mm2", "float64", "surface area of the hull mesh"),
+        ("length_mm", "float64", "hull extents along its principal axes of inertia, longest"),
+        ("width_mm", "float64", ""),
+        ("thickness_mm", "float64", ""),
+        ("equivalent_diameter_mm", "float64", "diameter of the sphere of volume volume_mm3"),
+        ("sphericity", "float64", "pi^(1/3) (6V)^(2/3) / A of the hull mesh"),
+        ("prior_version", "int64", "version of the shape prior (fragtrack/data)"),
+        ("prior_extrapolated", "bool", "a hull feature lay outside the prior's calibration"),
+        ("speed_mm_s", "float64", "mean speed over the track (fragtrack.motion)"),
+        ("kinetic_energy_j", "float64", "½ mass_g speed² in J"),
+        ("mesh_file", "string", "meshes/<track_id>.glb (metres); empty without hull"),
+    ),
+)
+
 ALL_SCHEMAS: dict[str, TableSchema] = {
     schema.name: schema
     for schema in (
@@ -273,6 +307,7 @@ ALL_SCHEMAS: dict[str, TableSchema] = {
         MATCHES,
         POINTS,
         TRACKS,
+        FRAGMENTS,
     )
 }
 
