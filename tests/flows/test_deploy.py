@@ -1,5 +1,6 @@
 """deploy.yaml against a real ``prefect server start`` on 127.0.0.1: the deployments exist
-with their schedules, parameters, work pools and images."""
+with their schedules, parameters, work pools and images, and a process worker runs the
+archive deployment on a tiny archive to completion."""
 
 from __future__ import annotations
 
@@ -31,9 +32,10 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
-@pytest.fixture
-def prefect_api(tmp_path):
+@pytest.fixture(scope="module")
+def prefect_api(tmp_path_factory):
     """A ``prefect server start`` of its own (temporary home and database); always killed."""
+    tmp_path = tmp_path_factory.mktemp("prefect-server")
     port = _free_port()
     env = {
         **os.environ,
@@ -86,6 +88,24 @@ def _prefect(env: dict[str, str], *args: str) -> str:
     return done.stdout
 
 
+async def _create_pools(api: str) -> None:
+    """The work pools of deploy.yaml, with the default job template of their type (what
+    ``prefect work-pool create NAME --type TYPE`` does, without three CLI start-ups)."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.actions import WorkPoolCreate
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+    from prefect.workers.utilities import get_default_base_job_template_for_infrastructure_type
+
+    with temporary_settings({PREFECT_API_URL: api}):
+        async with get_client() as client:
+            for name, kind in POOLS.items():
+                template = await get_default_base_job_template_for_infrastructure_type(kind)
+                assert template, f"no default job template for work pool type {kind!r}"
+                await client.create_work_pool(
+                    WorkPoolCreate(name=name, type=kind, base_job_template=template)
+                )
+
+
 async def _deployments(api: str) -> dict:
     from prefect.client.orchestration import get_client
     from prefect.settings import PREFECT_API_URL, temporary_settings
@@ -98,19 +118,25 @@ async def _deployments(api: str) -> dict:
     return {"deployments": deployments, "flows": flows, "pools": pools}
 
 
-def test_deploy_yaml_on_a_real_server(prefect_api, tmp_path):
+@pytest.fixture(scope="module")
+def deployed(prefect_api, tmp_path_factory):
+    """The work pools created and ``prefect deploy --all`` run; yields (api, env, archive)."""
     api, env = prefect_api
+    archive = tmp_path_factory.mktemp("deployed") / "archive"
     env = {
         **env,
-        "FRAGTRACK_ARCHIVE": str(tmp_path / "archive"),
+        "FRAGTRACK_ARCHIVE": str(archive),
         "FRAGTRACK_STORE": "s3://results/fragtrack",
         "FRAGTRACK_PROJECT_DIR": str(REPO),
         "FRAGTRACK_S3_ENDPOINT": "http://minio.local:9000",
     }
-    for name, kind in POOLS.items():
-        _prefect(env, "work-pool", "create", name, "--type", kind)
+    asyncio.run(_create_pools(api))
     _prefect(env, "--no-prompt", "deploy", "--all", "--prefect-file", "deploy.yaml")
+    return api, env, archive
 
+
+def test_deploy_yaml_on_a_real_server(deployed):
+    api, _, archive = deployed
     found = asyncio.run(_deployments(api))
     assert found["pools"] == POOLS
     by_name = {d.name: d for d in found["deployments"]}
@@ -121,7 +147,7 @@ def test_deploy_yaml_on_a_real_server(prefect_api, tmp_path):
         "archive-kubernetes-gpu",
     }
     archive_parameters = {
-        "archive_url": str(tmp_path / "archive"),
+        "archive_url": str(archive),
         "store_url": "s3://results/fragtrack",
         "max_concurrent": 4,
     }
@@ -157,3 +183,86 @@ def test_deploy_yaml_on_a_real_server(prefect_api, tmp_path):
             {"prefect.deployments.steps.set_working_directory": {"directory": "/opt/fragtrack"}}
         ]
     assert [s.active for s in docker.schedules] == [False]  # one nightly schedule is on
+
+
+async def _run_and_wait(api: str, parameters: dict, timeout_s: float) -> dict:
+    from prefect.client.orchestration import get_client
+    from prefect.deployments import run_deployment
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    with temporary_settings({PREFECT_API_URL: api}):
+        async with get_client() as client:
+            run = await run_deployment(
+                "fragtrack-archive/archive-nightly",
+                client=client,
+                parameters=parameters,
+                timeout=0,
+                as_subflow=False,
+            )
+            deadline = time.monotonic() + timeout_s
+            while True:
+                run = await client.read_flow_run(run.id)
+                if run.state is not None and run.state.is_final():
+                    break
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"flow run still {run.state} after {timeout_s} s")
+                await asyncio.sleep(1)
+            artifacts = {
+                a.key: a
+                for a in await client.read_artifacts()
+                if a.flow_run_id is not None and a.key is not None
+            }
+    return {"run": run, "artifacts": artifacts}
+
+
+def test_process_worker_runs_the_archive_deployment(deployed, tmp_path):
+    """A real ``prefect worker start`` picks up a run of the deployment and completes it."""
+    from tests.flows.tiny_archive import write_experiment
+
+    api, env, _ = deployed
+    archive = tmp_path / "archive"
+    write_experiment(archive / "exp-1", "exp-1")
+    write_experiment(archive / "exp-2", "exp-2", frames=False)  # fails validation
+    store = tmp_path / "store"
+    worker_env = {
+        **env,
+        "PREFECT_WORKER_QUERY_SECONDS": "1",
+        "PREFECT_WORKER_PREFETCH_SECONDS": "5",
+    }
+    log = (tmp_path / "worker.log").open("wb")
+    worker = subprocess.Popen(
+        [str(PREFECT), "worker", "start", "--pool", "fragtrack-process", "--type", "process"],
+        env=worker_env,
+        cwd=tmp_path,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    try:
+        found = asyncio.run(
+            _run_and_wait(
+                api, {"archive_url": str(archive), "store_url": str(store)}, timeout_s=150
+            )
+        )
+    finally:
+        try:
+            os.killpg(worker.pid, signal.SIGTERM)
+            worker.wait(timeout=15)
+        except (ProcessLookupError, subprocess.TimeoutExpired):
+            os.killpg(worker.pid, signal.SIGKILL)
+            worker.wait(timeout=15)
+        log.close()
+    run = found["run"]
+    assert run.state.is_completed(), (tmp_path / "worker.log").read_text()[-4000:]
+    from fragtrack.io.manifest import read_manifest
+    from fragtrack.io.store import ArtifactStore
+
+    results = ArtifactStore(store)
+    assert read_manifest(results, "exp-1").status == "completed"
+    assert results.read_json("exp-1/experiment.json")["id"] == "exp-1"
+    failed = read_manifest(results, "exp-2")
+    assert failed.status == "failed"
+    assert "cameras[1].frames" in failed.entry("validate").error
+    assert {"archive-experiments", "experiment-exp-1", "experiment-exp-2"} <= set(
+        found["artifacts"]
+    )
