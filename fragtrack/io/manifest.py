@@ -45,6 +45,7 @@ import json
 import os
 import socket
 import subprocess
+import sys
 import time
 import traceback
 from collections.abc import Iterator, Mapping, Sequence
@@ -67,6 +68,7 @@ HEAD_BYTES = 64 * 1024
 SIDECAR_SUFFIXES = (".cihx", ".cih")
 MANIFEST_VERSION = 1
 _CHUNK = 1 << 20
+_LOOKUPS_BEFORE_LISTING = 8
 
 
 # -- canonical JSON, digests, cache keys ----------------------------------------------------
@@ -258,11 +260,25 @@ def stage_code_version(func: Any) -> str:
     from fragtrack import __version__
 
     module = inspect.getmodule(func)
+    if module is not None:
+        return f"{__version__}+src.{_module_source_digest(module.__name__)}"
     try:
-        source = inspect.getsource(module) if module is not None else inspect.getsource(func)
+        source = inspect.getsource(func)
     except (OSError, TypeError):
         source = getattr(func, "__qualname__", repr(func))
     return f"{__version__}+src.{hashlib.sha256(source.encode()).hexdigest()[:16]}"
+
+
+@functools.lru_cache(maxsize=256)
+def _module_source_digest(module_name: str) -> str:
+    # Read once per process: the code that runs is the code imported, even if the file is
+    # edited later (and a per-fragment task then costs no file read).
+    module = sys.modules[module_name]
+    try:
+        source = inspect.getsource(module)
+    except (OSError, TypeError):
+        source = module_name
+    return hashlib.sha256(source.encode()).hexdigest()[:16]
 
 
 # -- entries --------------------------------------------------------------------------------
@@ -391,9 +407,12 @@ def fresh_entry(
     entry = read_entry(store, experiment_id, stage, fragment_id)
     if entry is None or entry.status != "completed" or entry.cache_key != key:
         return None
-    if not all(store.exists(output) for output in entry.outputs):
-        return None
-    return entry
+    if len(entry.outputs) <= _LOOKUPS_BEFORE_LISTING:
+        present = all(store.exists(output) for output in entry.outputs)
+    else:  # one listing instead of a request per output (an object store's HEADs add up)
+        stored = set(store.list(experiment_id))
+        present = all(output in stored or store.exists(output) for output in entry.outputs)
+    return entry if present else None
 
 
 @dataclass(frozen=True)

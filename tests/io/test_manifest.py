@@ -113,6 +113,16 @@ def test_fresh_entry_needs_same_key_and_outputs(store):
     assert fresh_entry(store, "exp-3", "track", None, "k") is None
 
 
+def test_fresh_entry_with_many_outputs_lists_once(store):
+    keys = [f"exp-4/meshes/{i}.glb" for i in range(12)]
+    with record_stage(store, "exp-4", "reconstruct", cache_key="k") as rec:
+        for key in keys:
+            rec.output(key, store.write_bytes(key, key.encode()))
+    assert fresh_entry(store, "exp-4", "reconstruct", None, "k") is not None
+    store.delete(keys[7])
+    assert fresh_entry(store, "exp-4", "reconstruct", None, "k") is None
+
+
 def test_entries_are_checked():
     with pytest.raises(StoreError, match="status"):
         ManifestEntry("e", "s", status="done")  # type: ignore[arg-type]
