@@ -161,8 +161,10 @@ class ShapeConfig:
     """Contour uncertainty: the bound's band comes from contours offset by ∓ this (pixels)."""
     depth_margin: float = 2.0
     """Cones are truncated at the object's depth ∓ this × its largest silhouette radius."""
-    max_frames: int = 50
-    """Frames of a track whose hulls are intersected (evenly spaced among the usable ones)."""
+    max_frames: int = 5
+    """Frames of a track whose hulls are intersected (evenly spaced among the usable ones, the
+    first and last included). A fragment that does not rotate shows new sides only as its
+    viewing direction changes along the track; nearby frames add sliver faces and noise."""
     area_tolerance: float = 0.2
     """A frame whose silhouette area (mm², scaled by depth) differs from the track's median
     in that camera by more than this fraction is left out (occluded, merged or noisy)."""
@@ -170,8 +172,11 @@ class ShapeConfig:
     """A contour within this distance of the image border is truncated and left out."""
     min_area_px: float = 12.0
     """Smallest contour area (pixels²) that makes a hull."""
-    simplify_px: float = 0.01
+    simplify_px: float = 0.1
     """Contour vertices closer than this to the line through their neighbours are dropped."""
+    band: Literal["linear", "exact"] = "linear"
+    """The ±band volumes: first order in the offset (hull area × depth / f per pixel, one
+    boolean) or from hulls of the offset contours (three booleans)."""
 
 
 @dataclass(frozen=True)

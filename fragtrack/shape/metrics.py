@@ -1,0 +1,50 @@
+"""Comparing a reconstructed mesh with the true one: volume IoU and Chamfer distance.
+
+Both meshes must be closed and in the same frame (mm). The IoU of the solids is exact up to
+manifold3d's boolean precision (no voxels); the Chamfer distance is the mean of the two
+directed mean distances between area-uniform surface samples and the other surface.
+"""
+
+from __future__ import annotations
+
+import manifold3d
+import numpy as np
+import trimesh
+
+from fragtrack.errors import InputError
+
+
+def _solid(mesh: trimesh.Trimesh, name: str) -> manifold3d.Manifold:
+    if not isinstance(mesh, trimesh.Trimesh) or not mesh.is_watertight:
+        raise InputError("is not a closed trimesh", field=name, expected="a watertight mesh")
+    solid = manifold3d.Manifold(
+        manifold3d.Mesh64(
+            np.ascontiguousarray(mesh.vertices, dtype=np.float64),
+            np.ascontiguousarray(mesh.faces, dtype=np.uint64),
+        )
+    )
+    if solid.is_empty():
+        raise InputError(f"is not a manifold ({solid.status()})", field=name)
+    return solid
+
+
+def volume_iou(mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh) -> float:
+    """Volume of the intersection over volume of the union of two closed meshes."""
+    a, b = _solid(mesh_a, "mesh_a"), _solid(mesh_b, "mesh_b")
+    inter = (a ^ b).volume()
+    union = a.volume() + b.volume() - inter
+    return float(inter / union) if union > 0 else 0.0
+
+
+def chamfer_distance(
+    mesh_a: trimesh.Trimesh, mesh_b: trimesh.Trimesh, *, samples: int = 5000, seed: int = 0
+) -> float:
+    """Symmetric mean surface distance (mm) between two meshes, from ``samples`` points each."""
+    if samples < 1:
+        raise InputError(f"is {samples}", field="samples", expected="≥ 1")
+    rng = np.random.default_rng(seed)
+    points_a, _ = trimesh.sample.sample_surface(mesh_a, samples, seed=rng)
+    points_b, _ = trimesh.sample.sample_surface(mesh_b, samples, seed=rng)
+    _, a_to_b, _ = trimesh.proximity.closest_point(mesh_b, points_a)
+    _, b_to_a, _ = trimesh.proximity.closest_point(mesh_a, points_b)
+    return float((np.mean(a_to_b) + np.mean(b_to_a)) / 2.0)
