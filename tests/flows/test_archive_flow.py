@@ -155,6 +155,9 @@ def test_duplicate_ids_and_missing_archive(prefect_server, tmp_path):
         for r in result["results"]
         if r["status"] == "failed"
     )
+    (tmp_path / "empty").mkdir()
+    empty = archive_flow(archive_url=f"file://{tmp_path / 'empty'}", store_url=str(tmp_path / "e"))
+    assert (empty["experiments"], empty["completed"], empty["failed"]) == (0, 0, 0)
     with pytest.raises(ArchiveError, match="archive folder not found"):
         archive_flow(archive_url=str(tmp_path / "nowhere"), store_url=str(tmp_path / "s"))
 
