@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
@@ -249,6 +250,27 @@ def _screen_box(camera: Camera, points_rig: np.ndarray) -> tuple[int, int, int, 
     return u0, v0, u1, v1
 
 
+def _footprint(
+    camera: Camera, points_rig: np.ndarray, box: tuple[int, int, int, int]
+) -> np.ndarray:
+    """(H_box, W_box) bool: the pixels of ``box`` inside the projected convex hull of the points.
+
+    The hull of the projected vertices of a convex hull holds the silhouette up to the bow of
+    its edges under lens distortion (< 0.1 px for the lenses here); it is grown by
+    :data:`_BOX_PAD_PX` pixels, so no pixel whose ray can hit the object is left out.
+    """
+    u0, v0, u1, v1 = box
+    shape = (v1 - v0 + 1, u1 - u0 + 1)
+    uv, depth = project(camera, points_rig, return_depth=True)
+    if np.any(depth <= 1e-6):
+        return np.ones(shape, dtype=bool)
+    hull = cv2.convexHull((uv - [u0, v0]).astype(np.float32))
+    canvas = np.zeros(shape, dtype=np.uint8)
+    cv2.fillConvexPoly(canvas, np.round(hull * 16).astype(np.int32), 1, cv2.LINE_8, shift=4)
+    size = 2 * _BOX_PAD_PX + 1
+    return cv2.dilate(canvas, np.ones((size, size), dtype=np.uint8)) > 0
+
+
 def _edge_pixels(mask: np.ndarray) -> np.ndarray:
     """(H, W) bool: pixels whose 3×3 neighbourhood holds more than one instance id."""
     padded = np.pad(mask, 1, mode="edge")
@@ -266,6 +288,7 @@ def _edge_pixels(mask: np.ndarray) -> np.ndarray:
 class _Placed:
     model: FragmentModel
     box: tuple[int, int, int, int]
+    footprint: np.ndarray
     origin_obj: np.ndarray
     obj_from_cam: np.ndarray
     rig_from_obj: np.ndarray
@@ -297,11 +320,13 @@ def _background(
             )
             # the hull's shadow on the plane: move each vertex along -light to the plane
             along = ((backdrop.point_mm - hull_rig) @ backdrop.normal) / lit_cos
-            box = _screen_box(camera, hull_rig + along[:, None] * light.direction_rig)
+            on_plane = hull_rig + along[:, None] * light.direction_rig
+            box = _screen_box(camera, on_plane)
             if box is None:
                 continue
             u0, v0, u1, v1 = box
-            rays = view.directions_cam[v0 : v1 + 1, u0 : u1 + 1].reshape(-1, 3) @ rig_from_cam[
+            inside = _footprint(camera, on_plane, box)
+            rays = view.directions_cam[v0 : v1 + 1, u0 : u1 + 1][inside] @ rig_from_cam[
                 :3, :3
             ].T.astype(np.float32)
             reach = ((backdrop.point_mm - centre) @ backdrop.normal) / (rays @ backdrop.normal)
@@ -309,8 +334,9 @@ def _background(
             obj_from_rig = np.linalg.inv(item.rig_from_obj)
             origins = points @ obj_from_rig[:3, :3].T + obj_from_rig[:3, 3]
             toward = np.broadcast_to(obj_from_rig[:3, :3] @ light.direction_rig, origins.shape)
-            blocked = item.model.occludes(origins, toward)
-            shadowed[v0 : v1 + 1, u0 : u1 + 1] |= blocked.reshape(v1 - v0 + 1, u1 - u0 + 1)
+            blocked = np.zeros(inside.shape, dtype=bool)
+            blocked[inside] = item.model.occludes(origins, toward)
+            shadowed[v0 : v1 + 1, u0 : u1 + 1] |= blocked
         radiance = np.where(shadowed, radiance - backdrop.albedo * np.float32(part), radiance)
     return radiance.astype(np.float32)
 
@@ -387,8 +413,11 @@ def render_view(
         box = _screen_box(camera, hull_rig)
         if box is None:
             continue
+        footprint = _footprint(camera, hull_rig, box)
         obj_from_cam = np.linalg.inv(pose) @ camera.rig_from_cam
-        placed.append(_Placed(model, box, obj_from_cam[:3, 3].copy(), obj_from_cam, pose))
+        placed.append(
+            _Placed(model, box, footprint, obj_from_cam[:3, 3].copy(), obj_from_cam, pose)
+        )
 
     background = _background(view, backdrop, lights, placed, shadows)
     radiance = background.copy()
@@ -398,10 +427,13 @@ def render_view(
     truncated: dict[int, bool] = {}
     for item in placed:
         u0, v0, u1, v1 = item.box
-        rays = view.directions_cam[v0 : v1 + 1, u0 : u1 + 1].reshape(-1, 3)
-        distance, shade = _shade(item, rays, lights)
-        shape = (v1 - v0 + 1, u1 - u0 + 1)
-        distance = distance.reshape(shape)
+        inside = item.footprint
+        rays = view.directions_cam[v0 : v1 + 1, u0 : u1 + 1][inside]
+        hit_distance, hit_shade = _shade(item, rays, lights)
+        distance = np.full(inside.shape, np.inf, dtype=np.float32)
+        distance[inside] = hit_distance
+        shade = np.zeros(inside.shape, dtype=np.float32)
+        shade[inside] = hit_shade
         hits = np.isfinite(distance)
         fid = item.model.fragment_id
         full_area[fid] = int(hits.sum())
@@ -414,7 +446,7 @@ def render_view(
         closer = distance < depth[v0 : v1 + 1, u0 : u1 + 1]
         depth[v0 : v1 + 1, u0 : u1 + 1][closer] = distance[closer]
         mask[v0 : v1 + 1, u0 : u1 + 1][closer] = fid
-        radiance[v0 : v1 + 1, u0 : u1 + 1][closer] = shade.reshape(shape)[closer]
+        radiance[v0 : v1 + 1, u0 : u1 + 1][closer] = shade[closer]
     coverage = (mask > 0).astype(np.float32)
     if placed:
         _antialias(view, placed, lights, background, mask, radiance, coverage, supersampling)

@@ -37,6 +37,7 @@ from fragtrack.synth.experiment import (
     render_frame,
     scene_description,
 )
+from fragtrack.synth.rig import GRAVITY_RIG_MM_S2
 
 Progress = Callable[[int], None]
 BOARD = targets.BoardSpec(pattern="chessboard", cols=9, rows=6, square_mm=6.0)
@@ -73,60 +74,82 @@ def _write_frames(
     return rows
 
 
+def _write_backgrounds(folder: Path, plan: ExperimentPlan, camera_id: str) -> None:
+    layout = experiment_layout(folder, camera_id)
+    for index in range(plan.config.background_frames):
+        image = render_background(plan, camera_id, index)
+        write_frame(layout.at(layout.background) / f"background_{index:06d}.png", image)
+
+
+Job = tuple[str, str, tuple[int, ...]]
+"""(kind, camera id, frames): kind is ``frames``, ``background`` or ``targets``."""
+
+
+def _run_job(folder: Path, plan: ExperimentPlan, job: Job) -> tuple[int, Any]:
+    """Do one job; return the number of frames it wrote and its result."""
+    kind, camera_id, frames = job
+    if kind == "frames":
+        return len(frames), _write_frames(folder, plan, camera_id, list(frames))
+    if kind == "background":
+        _write_backgrounds(folder, plan, camera_id)
+        return 0, None
+    return 0, _write_targets(folder, plan)
+
+
 _WORKER_PLANS: dict[tuple[str, int], ExperimentPlan] = {}
 
 
-def _worker_chunk(
-    folder: str,
-    experiment_id: str,
-    config: SynthConfig,
-    seed: int,
-    camera_id: str,
-    frames: list[int],
-) -> tuple[int, list[dict[str, object]]]:
+def _worker_job(
+    folder: str, experiment_id: str, config: SynthConfig, seed: int, job: Job
+) -> tuple[int, Any]:
     key = (experiment_id, seed)
     if key not in _WORKER_PLANS:
         _WORKER_PLANS.clear()
         _WORKER_PLANS[key] = plan_experiment(experiment_id, config, seed)
-    return len(frames), _write_frames(Path(folder), _WORKER_PLANS[key], camera_id, frames)
+    return _run_job(Path(folder), _WORKER_PLANS[key], job)
 
 
 def _render_all(
     folder: Path, plan: ExperimentPlan, workers: int, progress: Progress | None
-) -> pd.DataFrame:
-    jobs = [
-        (camera_id, list(plan.frames)[start : start + _CHUNK_FRAMES])
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Write frames, masks, background frames and target images; return the projections
+    table and the targets' truth. Jobs run in ``workers`` processes (``spawn``)."""
+    jobs: list[Job] = [("targets", "", ())]
+    jobs += [("background", camera_id, ()) for camera_id in plan.rig.camera_ids]
+    jobs += [
+        ("frames", camera_id, tuple(plan.frames[start : start + _CHUNK_FRAMES]))
         for camera_id in plan.rig.camera_ids
         for start in range(0, plan.config.frames, _CHUNK_FRAMES)
     ]
-    rows: list[dict[str, object]] = []
+    results: list[tuple[int, Any]] = []
     if workers <= 1:
-        for camera_id, frames in jobs:
-            rows.extend(_write_frames(folder, plan, camera_id, frames))
-            if progress is not None:
-                progress(len(frames))
+        for job in jobs:
+            results.append(_run_job(folder, plan, job))
+            if progress is not None and results[-1][0]:
+                progress(results[-1][0])
     else:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             futures = [
                 pool.submit(
-                    _worker_chunk,
-                    str(folder),
-                    plan.experiment_id,
-                    plan.config,
-                    plan.seed,
-                    camera_id,
-                    frames,
+                    _worker_job, str(folder), plan.experiment_id, plan.config, plan.seed, job
                 )
-                for camera_id, frames in jobs
+                for job in jobs
             ]
             for future in futures:
-                count, chunk_rows = future.result()
-                rows.extend(chunk_rows)
-                if progress is not None:
-                    progress(count)
+                results.append(future.result())
+                if progress is not None and results[-1][0]:
+                    progress(results[-1][0])
+    truth = results[0][1]
+    rows = [
+        row
+        for (kind, _, _), (_, result) in zip(jobs, results, strict=True)
+        if kind == "frames"
+        for row in result
+    ]
     table = from_records(rows, GT_PROJECTIONS)
-    return table.sort_values(["camera_id", "frame", "fragment_id"]).reset_index(drop=True)
+    table = table.sort_values(["camera_id", "frame", "fragment_id"]).reset_index(drop=True)
+    return table, truth
 
 
 def _write_targets(folder: Path, plan: ExperimentPlan) -> dict[str, Any]:
@@ -225,16 +248,13 @@ def write_experiment(
         raise InputError(f"is {config.workers}", field="workers", expected="an integer ≥ 1")
     folder = Path(folder)
     plan = plan_experiment(experiment_id, config, seed)
-    projections = _render_all(folder, plan, int(config.workers), progress)
+    projections, truth_targets = _render_all(folder, plan, int(config.workers), progress)
     ground_truth = folder / "ground_truth"
     write_rig(folder / "rig.yaml", plan.rig)
     write_rig(ground_truth / "rig.yaml", plan.rig)
     cameras = []
     for camera_id in plan.rig.camera_ids:
         layout = experiment_layout(folder, camera_id)
-        for index in range(config.background_frames):
-            image = render_background(plan, camera_id, index)
-            write_frame(layout.at(layout.background) / f"background_{index:06d}.png", image)
         entry: dict[str, Any] = {
             "id": camera_id,
             "frames": layout.frames,
@@ -246,7 +266,6 @@ def write_experiment(
         entry["board_images"] = layout.board
         entry["sphere_images"] = layout.spheres
         cameras.append(entry)
-    truth_targets = _write_targets(folder, plan)
     mesh_files = []
     for model in plan.fragments:
         name = f"meshes/fragment_{model.fragment_id:03d}.ply"
@@ -265,6 +284,7 @@ def write_experiment(
             "fps": config.fps,
             "exposure_s": EXPOSURE_S,
             "density_g_cm3": plan.density_g_cm3,
+            "gravity_rig_mm_s2": [float(v) for v in GRAVITY_RIG_MM_S2],
             "frame_range": [0, config.frames - 1],
             "calibration": first.rig,
             "notes": (
