@@ -19,6 +19,14 @@ gate are never forced. Results are flagged, not hidden: a detection without a pa
 ``single_view`` row, a pair for which another in-gate candidate costs at most
 ``ambiguity_margin`` more is ``ambiguous``, and frames where the two cameras saw different
 numbers of detections carry ``unequal_counts``.
+
+Fragments that touch or overlap in one view merge into one blob there while the other view
+sees them apart; the assignment then leaves them unpaired (the blob's centroid is on neither's
+epipolar line). The same invariant finds them: a lone detection whose interval of epipolar
+planes lies inside a clearly wider interval of a blob of the other view is paired with the
+part of that blob between its own two tangent planes (status ``split``, the part's centroid in
+``u_b_px, v_b_px`` or ``u_a_px, v_a_px``). Where the merged fragments' intervals overlap, the
+shared part counts for both, so a split point is less accurate than a matched one.
 """
 
 from __future__ import annotations
@@ -35,9 +43,15 @@ from fragtrack.config import StereoConfig
 from fragtrack.errors import GeometryError, InputError
 from fragtrack.records import Camera
 from fragtrack.schema import MATCHES, from_records
-from fragtrack.segmentation.contours import contour_from_flat
+from fragtrack.segmentation.contours import contour_from_flat, polygon_area, polygon_centroid
 
 _OUT_OF_GATE = 1e9
+SPLIT_COVERAGE = 0.9
+"""A lone detection's pencil interval must lie this much inside a merged blob's interval ..."""
+SPLIT_EXPLAINED = 0.9
+"""... and, with the other detections of its view inside that interval, span it (IoU) ..."""
+SPLIT_ALONE = 0.97
+"""... while those others alone do not."""
 _NEEDED_COLUMNS = ("camera_id", "frame", "t_s", "detection_id", "u_px", "v_px")
 
 
@@ -199,6 +213,91 @@ def _check_detections(detections: pd.DataFrame) -> None:
         )
 
 
+@dataclass(frozen=True)
+class _Side:
+    """One camera's detections of one frame, with what matching needs."""
+
+    camera: Camera
+    rows: pd.DataFrame
+    undistorted: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+
+    @property
+    def ids(self) -> np.ndarray:
+        return self.rows["detection_id"].to_numpy()
+
+    def uv(self, index: int) -> tuple[float, float]:
+        row = self.rows.iloc[index]
+        return float(row["u_px"]), float(row["v_px"])
+
+    def take(self, index: np.ndarray) -> _Side:
+        return _Side(
+            self.camera,
+            self.rows.iloc[index],
+            self.undistorted[index],
+            self.low[index],
+            self.high[index],
+        )
+
+
+def _clip_by(
+    polygon: np.ndarray, values: np.ndarray, angles: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sutherland–Hodgman: the part of a polygon where ``values ≥ 0`` (linear along edges)."""
+    out_points, out_values, out_angles = [], [], []
+    n = len(polygon)
+    for k in range(n):
+        p, q = polygon[k], polygon[(k + 1) % n]
+        fp, fq = values[k], values[(k + 1) % n]
+        ap, aq = angles[k], angles[(k + 1) % n]
+        if fp >= 0:
+            out_points.append(p)
+            out_values.append(fp)
+            out_angles.append(ap)
+        if (fp >= 0) != (fq >= 0):
+            s = fp / (fp - fq)
+            out_points.append(p + s * (q - p))
+            out_values.append(0.0)
+            out_angles.append(ap + s * (aq - ap))
+    return np.array(out_points).reshape(-1, 2), np.array(out_values), np.array(out_angles)
+
+
+def band_centroid(
+    pencil: EpipolarPencil, camera: Camera, contour: np.ndarray, low: float, high: float
+) -> np.ndarray | None:
+    """Centroid (distorted px) of the part of a silhouette between two epipolar planes.
+
+    Parameters
+    ----------
+    pencil : EpipolarPencil
+    camera : Camera
+        The camera of ``contour``.
+    contour : (M, 2) ndarray
+        Closed contour, distorted pixels.
+    low, high : float
+        Plane angles (rad, unwrapped like :func:`plane_intervals`) bounding the band.
+
+    Returns
+    -------
+    (2,) ndarray or None
+        None when less than a pixel of area lies in the band. Clipping is done in undistorted
+        pixels, where the planes' traces are straight lines.
+    """
+    if len(contour) < 3:
+        return None
+    polygon = cam.undistort_points(camera, contour)
+    center = 0.5 * (low + high)
+    angles = center + _wrap(pencil.angles(camera, contour) - center)
+    polygon, _, angles = _clip_by(polygon, angles - low, angles)
+    if len(polygon) < 3:
+        return None
+    polygon, _, _ = _clip_by(polygon, high - angles, angles)
+    if len(polygon) < 3 or polygon_area(polygon) < 1.0:
+        return None
+    return cam.distort_points(camera, polygon_centroid(polygon)[None, :])[0]
+
+
 def match_detections(
     detections: pd.DataFrame,
     cam_a: Camera,
@@ -224,7 +323,8 @@ def match_detections(
     -------
     pandas.DataFrame
         The :data:`~fragtrack.schema.MATCHES` table, ordered by frame; in a frame first the
-        pairs (by detection in a), then camera a's and camera b's single-view detections.
+        pairs (by detection in a), then the split rows, then camera a's and camera b's
+        single-view detections.
     """
     _check_detections(detections)
     if cam_a.camera_id == cam_b.camera_id:
@@ -234,22 +334,21 @@ def match_detections(
         experiment_id = str(ids[0]) if len(ids) else ""
     fundamental = cam.fundamental_matrix(cam_a, cam_b)
     pencil = EpipolarPencil.of(cam_a, cam_b)
-    per_camera = {}
+    sides = {}
     for camera in (cam_a, cam_b):
         rows = detections[detections["camera_id"] == camera.camera_id]
         rows = rows.sort_values(["frame", "detection_id"], kind="stable").reset_index(drop=True)
         undistorted = cam.undistort_points(camera, rows[["u_px", "v_px"]].to_numpy(np.float64))
         _, low, high = plane_intervals(pencil, camera, rows)
-        per_camera[camera.camera_id] = (rows, undistorted, low, high)
-    rows_a, und_a, low_a, high_a = per_camera[cam_a.camera_id]
-    rows_b, und_b, low_b, high_b = per_camera[cam_b.camera_id]
-    groups_a = rows_a.groupby("frame").indices
-    groups_b = rows_b.groupby("frame").indices
+        sides[camera.camera_id] = _Side(camera, rows, undistorted, low, high)
+    side_a, side_b = sides[cam_a.camera_id], sides[cam_b.camera_id]
+    groups_a = side_a.rows.groupby("frame").indices
+    groups_b = side_b.rows.groupby("frame").indices
+    none = np.empty(0, dtype=np.int64)
     records: list[dict[str, object]] = []
     for frame in sorted(set(groups_a) | set(groups_b)):
-        ia = groups_a.get(frame, np.empty(0, dtype=np.int64))
-        ib = groups_b.get(frame, np.empty(0, dtype=np.int64))
-        t_s = float((rows_a if len(ia) else rows_b)["t_s"].iloc[(ia if len(ia) else ib)[0]])
+        ia, ib = groups_a.get(frame, none), groups_b.get(frame, none)
+        t_s = float((side_a if len(ia) else side_b).rows["t_s"].iloc[(ia if len(ia) else ib)[0]])
         base = {
             "experiment_id": experiment_id,
             "frame": int(frame),
@@ -259,36 +358,136 @@ def match_detections(
             "unequal_counts": len(ia) != len(ib),
         }
         records.extend(
-            _match_frame(
-                base,
-                fundamental,
-                (rows_a.iloc[ia], und_a[ia], low_a[ia], high_a[ia]),
-                (rows_b.iloc[ib], und_b[ib], low_b[ib], high_b[ib]),
-                config,
-            )
+            _match_frame(base, fundamental, pencil, side_a.take(ia), side_b.take(ib), config)
         )
     return from_records(records, MATCHES)
+
+
+_NO_PAIR = {
+    "epipolar_distance_px": np.nan,
+    "epipolar_distance_a_px": np.nan,
+    "epipolar_distance_b_px": np.nan,
+    "extent_iou": np.nan,
+    "cost": np.nan,
+    "ambiguous": False,
+}
+
+
+def _explains(side: _Side, i: int, low: float, high: float) -> bool:
+    """Whether detection i, with the others of its view inside [low, high], spans that
+    interval (IoU ≥ SPLIT_EXPLAINED) while the others alone do not (IoU < SPLIT_ALONE; the
+    intervals of one fragment's two views agree to ~0.99): i is part of a merged blob."""
+    span = high - low
+    inside = np.maximum(np.minimum(side.high, high) - np.maximum(side.low, low), 0.0)
+    width = np.maximum(side.high - side.low, 1e-300)
+    others = [k for k in np.flatnonzero(inside / width >= 0.5) if k != i]
+
+    def iou(members: list[int]) -> float:
+        if not members:
+            return 0.0
+        lo, hi = side.low[members].min(), side.high[members].max()
+        overlap = max(min(hi, high) - max(lo, low), 0.0)
+        return overlap / (max(hi, high) - min(lo, low)) if span > 0 else 0.0
+
+    return iou([*others, i]) >= SPLIT_EXPLAINED and iou(others) < SPLIT_ALONE
+
+
+def _split_rows(
+    base: dict[str, object],
+    fundamental: np.ndarray,
+    pencil: EpipolarPencil,
+    side_a: _Side,
+    side_b: _Side,
+    lonely_a: list[int],
+    lonely_b: list[int],
+) -> tuple[list[dict[str, object]], set[int], set[int]]:
+    """Pair detections left alone with the part of a merged blob of the other view.
+
+    A detection i of one view, left unpaired by the assignment, whose pencil interval lies
+    (≥ SPLIT_COVERAGE) inside the interval of a detection j of the other view, and which
+    together with its view's other detections inside j explains j's interval when those
+    others alone do not, is one of several fragments merged into j there. Its partner centroid
+    is that of the part of j between i's two tangent epipolar planes.
+    """
+    rows: list[dict[str, object]] = []
+    used_a: set[int] = set()
+    used_b: set[int] = set()
+    split_a: set[int] = set()  # lone detections of camera a paired in the first pass
+    for mine, other, mine_is_a in ((side_a, side_b, True), (side_b, side_a, False)):
+        # A detection already split (or split from) in the first pass takes no further part.
+        lonely = lonely_a if mine_is_a else [j for j in lonely_b if j not in used_b]
+        for i in lonely:
+            width = mine.high[i] - mine.low[i]
+            if len(other.ids) == 0 or width <= 0:
+                continue
+            overlap = np.minimum(mine.high[i], other.high) - np.maximum(mine.low[i], other.low)
+            coverage = np.maximum(overlap, 0.0) / width
+            candidates = [
+                j
+                for j in np.flatnonzero(coverage >= SPLIT_COVERAGE)
+                if (mine_is_a or j not in split_a)
+                and _explains(mine, i, other.low[j], other.high[j])
+            ]
+            if not candidates:
+                continue
+            j = int(max(candidates, key=lambda c: coverage[c]))
+            contour = contour_from_flat(other.rows["contour_uv_px"].iloc[j])
+            uv = band_centroid(pencil, other.camera, contour, mine.low[i], mine.high[i])
+            if uv is None:
+                continue
+            undistorted = cam.undistort_points(other.camera, uv[None, :])
+            if mine_is_a:
+                dist_a, dist_b = epipolar_distances(fundamental, mine.undistorted[[i]], undistorted)
+                ids, uvs = (mine.ids[i], other.ids[j]), (mine.uv(i), tuple(uv))
+                used_a.add(i)
+                split_a.add(i)
+                used_b.add(j)
+            else:
+                dist_a, dist_b = epipolar_distances(fundamental, undistorted, mine.undistorted[[i]])
+                ids, uvs = (other.ids[j], mine.ids[i]), (tuple(uv), mine.uv(i))
+                used_b.add(i)
+                used_a.add(j)
+            rows.append(
+                {
+                    **base,
+                    **_NO_PAIR,
+                    "detection_id_a": int(ids[0]),
+                    "detection_id_b": int(ids[1]),
+                    "u_a_px": uvs[0][0],
+                    "v_a_px": uvs[0][1],
+                    "u_b_px": uvs[1][0],
+                    "v_b_px": uvs[1][1],
+                    "epipolar_distance_px": float(0.5 * (dist_a[0, 0] + dist_b[0, 0])),
+                    "epipolar_distance_a_px": float(dist_a[0, 0]),
+                    "epipolar_distance_b_px": float(dist_b[0, 0]),
+                    "extent_iou": float(coverage[j]),
+                    "n_candidates": len(candidates),
+                    "status": "split",
+                }
+            )
+    return rows, used_a, used_b
 
 
 def _match_frame(
     base: dict[str, object],
     fundamental: np.ndarray,
-    side_a: tuple[pd.DataFrame, np.ndarray, np.ndarray, np.ndarray],
-    side_b: tuple[pd.DataFrame, np.ndarray, np.ndarray, np.ndarray],
+    pencil: EpipolarPencil,
+    side_a: _Side,
+    side_b: _Side,
     config: StereoConfig,
 ) -> list[dict[str, object]]:
-    rows_a, und_a, low_a, high_a = side_a
-    rows_b, und_b, low_b, high_b = side_b
-    ids_a = rows_a["detection_id"].to_numpy()
-    ids_b = rows_b["detection_id"].to_numpy()
+    ids_a, ids_b = side_a.ids, side_b.ids
     n_a, n_b = len(ids_a), len(ids_b)
     out: list[dict[str, object]] = []
     matched_a: set[int] = set()
     matched_b: set[int] = set()
+    inside = np.zeros((n_a, n_b), dtype=bool)
     if n_a and n_b:
-        dist_a, dist_b = epipolar_distances(fundamental, und_a, und_b)
+        dist_a, dist_b = epipolar_distances(fundamental, side_a.undistorted, side_b.undistorted)
         d_sym = 0.5 * (dist_a + dist_b)
-        iou = _interval_iou(low_a[:, None], high_a[:, None], low_b[None, :], high_b[None, :])
+        iou = _interval_iou(
+            side_a.low[:, None], side_a.high[:, None], side_b.low[None, :], side_b.high[None, :]
+        )
         cost = d_sym / config.epipolar_scale_px + config.extent_weight * (1.0 - iou)
         inside = (d_sym <= config.max_epipolar_px) & (iou >= config.min_extent_iou)
         gated = np.where(inside, cost, _OUT_OF_GATE)
@@ -300,11 +499,16 @@ def _match_frame(
             rivals_row = inside[i] & (cost[i] <= cost[i, j] + config.ambiguity_margin)
             rivals_col = inside[:, j] & (cost[:, j] <= cost[i, j] + config.ambiguity_margin)
             ambiguous = bool(rivals_row.sum() > 1 or rivals_col.sum() > 1)
+            (u_a, v_a), (u_b, v_b) = side_a.uv(i), side_b.uv(j)
             out.append(
                 {
                     **base,
                     "detection_id_a": int(ids_a[i]),
                     "detection_id_b": int(ids_b[j]),
+                    "u_a_px": u_a,
+                    "v_a_px": v_a,
+                    "u_b_px": u_b,
+                    "v_b_px": v_b,
                     "epipolar_distance_px": float(d_sym[i, j]),
                     "epipolar_distance_a_px": float(dist_a[i, j]),
                     "epipolar_distance_b_px": float(dist_b[i, j]),
@@ -316,37 +520,44 @@ def _match_frame(
                 }
             )
         out.sort(key=lambda row: row["detection_id_a"])
-    candidates_a = inside.sum(axis=1) if n_a and n_b else np.zeros(n_a, dtype=int)
-    candidates_b = inside.sum(axis=0) if n_a and n_b else np.zeros(n_b, dtype=int)
-    single = {
-        "epipolar_distance_px": np.nan,
-        "epipolar_distance_a_px": np.nan,
-        "epipolar_distance_b_px": np.nan,
-        "extent_iou": np.nan,
-        "cost": np.nan,
-        "status": "single_view",
-        "ambiguous": False,
-    }
-    for i in range(n_a):
-        if i not in matched_a:
-            out.append(
-                {
-                    **base,
-                    **single,
-                    "detection_id_a": int(ids_a[i]),
-                    "detection_id_b": -1,
-                    "n_candidates": int(candidates_a[i]),
-                }
-            )
-    for j in range(n_b):
-        if j not in matched_b:
-            out.append(
-                {
-                    **base,
-                    **single,
-                    "detection_id_a": -1,
-                    "detection_id_b": int(ids_b[j]),
-                    "n_candidates": int(candidates_b[j]),
-                }
-            )
+    lonely_a = [i for i in range(n_a) if i not in matched_a]
+    lonely_b = [j for j in range(n_b) if j not in matched_b]
+    split, used_a, used_b = _split_rows(
+        base, fundamental, pencil, side_a, side_b, lonely_a, lonely_b
+    )
+    out.extend(split)
+    lonely_a = [i for i in lonely_a if i not in used_a]
+    lonely_b = [j for j in lonely_b if j not in used_b]
+    for i in lonely_a:
+        u, v = side_a.uv(i)
+        out.append(
+            {
+                **base,
+                **_NO_PAIR,
+                "detection_id_a": int(ids_a[i]),
+                "detection_id_b": -1,
+                "u_a_px": u,
+                "v_a_px": v,
+                "u_b_px": np.nan,
+                "v_b_px": np.nan,
+                "n_candidates": int(inside[i].sum()),
+                "status": "single_view",
+            }
+        )
+    for j in lonely_b:
+        u, v = side_b.uv(j)
+        out.append(
+            {
+                **base,
+                **_NO_PAIR,
+                "detection_id_a": -1,
+                "detection_id_b": int(ids_b[j]),
+                "u_a_px": np.nan,
+                "v_a_px": np.nan,
+                "u_b_px": u,
+                "v_b_px": v,
+                "n_candidates": int(inside[:, j].sum()),
+                "status": "single_view",
+            }
+        )
     return out

@@ -140,9 +140,11 @@ def triangulate_matches(
     Parameters
     ----------
     matches : pandas.DataFrame
-        The :data:`~fragtrack.schema.MATCHES` table; single-view rows are skipped.
+        The :data:`~fragtrack.schema.MATCHES` table; single-view rows are skipped. The
+        centroids triangulated are its ``u_*_px, v_*_px`` columns.
     detections : pandas.DataFrame
-        The detections table the matches refer to (keys camera_id, frame, detection_id).
+        The detections table the matches refer to (keys camera_id, frame, detection_id),
+        checked to hold every detection referred to.
     cam_a, cam_b : Camera
         The cameras named ``camera_id_a`` and ``camera_id_b`` of the matches.
 
@@ -160,7 +162,9 @@ def triangulate_matches(
             raise InputError(
                 f"names cameras {sorted(other)}", field=column, expected=camera.camera_id
             )
-    keyed = detections.set_index(["camera_id", "frame", "detection_id"])[["u_px", "v_px"]]
+    # The centroids to triangulate are in the matches (for a split row, one is the centroid of
+    # part of a merged blob); the detections must still hold what the matches refer to.
+    keyed = detections.set_index(["camera_id", "frame", "detection_id"]).index
     uv = {}
     for side, camera in (("a", cam_a), ("b", cam_b)):
         keys = pd.MultiIndex.from_arrays(
@@ -170,14 +174,14 @@ def triangulate_matches(
                 pairs[f"detection_id_{side}"].to_numpy(),
             ]
         )
-        found = keyed.reindex(keys)
-        if found.isna().any().any():
+        missing = ~keys.isin(keyed)
+        if missing.any():
             raise InputError(
-                f"{int(found.isna().any(axis=1).sum())} matches refer to detections of camera "
+                f"{int(missing.sum())} matches refer to detections of camera "
                 f"'{camera.camera_id}' that are not in the detections table",
                 field=f"detection_id_{side}",
             )
-        uv[side] = found.to_numpy(np.float64)
+        uv[side] = pairs[[f"u_{side}_px", f"v_{side}_px"]].to_numpy(np.float64)
     result = triangulate_pixels(cam_a, uv["a"], cam_b, uv["b"], min_ray_angle_deg=min_ray_angle_deg)
     behind = ~result["parallel"] & ((result["depth_a"] <= 0) | (result["depth_b"] <= 0))
     status = np.where(result["parallel"], "parallel_rays", np.where(behind, "behind_camera", "ok"))

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 import pytest
+from shapely.geometry import Polygon
+from shapely.ops import unary_union
 
 from fragtrack import camera as cam
 from fragtrack.config import StereoConfig
 from fragtrack.errors import InputError
+from fragtrack.segmentation.contours import contour_from_flat
 from fragtrack.stereo import EpipolarPencil, epipolar_distances, match_detections
+from fragtrack.triangulation import triangulate_matches
 from tests.stereo_scene import CENTER_MM, detections_of, rig
 
 NOISE_PX = 0.1
@@ -141,3 +146,55 @@ def test_far_off_pairs_stay_unmatched_and_bad_input_is_named():
         match_detections(detections.drop(columns=["u_px"]), cam_a, cam_b, StereoConfig())
     with pytest.raises(InputError, match="cam_b"):
         match_detections(detections, cam_a, cam_a, StereoConfig())
+
+
+def _merge(detections, camera_id, frame, ids):
+    """Replace detections ``ids`` of one camera and frame by one blob: their union."""
+    keep = ~(
+        (detections.camera_id == camera_id)
+        & (detections.frame == frame)
+        & detections.detection_id.isin(ids)
+    )
+    parts = detections[~keep]
+    union = unary_union([Polygon(contour_from_flat(c)) for c in parts.contour_uv_px])
+    outline = np.asarray(union.exterior.coords)[:-1]
+    blob = parts.iloc[[0]].copy()
+    blob["u_px"], blob["v_px"] = union.centroid.x, union.centroid.y
+    blob["contour_uv_px"] = [outline.ravel().tolist()]
+    blob["detection_id"] = 50
+    return pd.concat([detections[keep], blob], ignore_index=True)
+
+
+@pytest.mark.parametrize("merged_in", ["cam1", "cam0"])
+def test_fragments_merged_in_one_view_are_split_by_epipolar_bands(merged_in):
+    cam_a, cam_b = rig().cameras
+    pencil = EpipolarPencil.of(cam_a, cam_b)
+    viewer = cam_b if merged_in == "cam1" else cam_a
+    first = CENTER_MM + np.array([2.0, 3.0, -1.0])
+    along = viewer.viewing_direction_rig  # far apart in depth for this camera, apart in the other
+    across = np.cross(pencil.baseline, along)  # changes the epipolar plane
+    across /= np.linalg.norm(across)
+    second = first + 9.0 * along + 4.0 * across
+    centers = np.array([[first, second]])
+    radii = np.array([2.5, 3.0])
+    rng = np.random.default_rng(5)
+    detections, truth = detections_of(
+        rig(), np.array([0]), centers, radii, noise_px=0.0, rng=rng, shuffle=False
+    )
+    merged = _merge(detections, merged_in, 0, [0, 1])
+    assert (merged.camera_id == merged_in).sum() == 1
+    matches = match_detections(merged, cam_a, cam_b, StereoConfig())
+    # Without the split, the blob's centroid is on neither epipolar line: 0 pairs, 3 lone rows.
+    assert list(matches.status) == ["split", "split"]
+    side = "b" if merged_in == "cam1" else "a"
+    assert (matches[f"detection_id_{side}"] == 50).all()
+    points = triangulate_matches(matches, merged, cam_a, cam_b)
+    other = "a" if side == "b" else "b"
+    for row in points.itertuples():
+        k = truth[("cam0" if other == "a" else "cam1", 0, getattr(row, f"detection_id_{other}"))]
+        error = np.linalg.norm(
+            [row.x_mm - centers[0, k, 0], row.y_mm - centers[0, k, 1], row.z_mm - centers[0, k, 2]]
+        )
+        # The overlap of the two bands is counted in both parts: a bias of a fraction of the
+        # radius, far below the 4 mm separation of the two.
+        assert error < 0.3 * radii[k]

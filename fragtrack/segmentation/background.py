@@ -5,8 +5,9 @@ recording) and a robust estimate of the sensor noise give a threshold of ``k`` n
 (at least a minimum contrast). Pixels that differ from the background by more than the
 threshold (darker, brighter or either: the polarity) are cleaned by a morphological opening
 and closing and grouped into 8-connected components. Each component becomes a detection with a
-sub-pixel contour (:mod:`fragtrack.segmentation.contours`) from which its area and centroid are
-measured.
+sub-pixel contour (:mod:`fragtrack.segmentation.contours`) and coverage moments for its area and
+centroid. A component whose pieces meet only below half contrast (fragments touching in the
+image) is split into one detection per piece.
 
 Frames stay in their recorded bit depth (uint8 or uint16 holding 8 to 16 significant bits); the
 whole-frame work is integer OpenCV arithmetic, only the pixels around each component are
@@ -192,6 +193,36 @@ def foreground_mask(
 _DILATE = np.ones((3, 3), np.uint8)
 
 
+def _pieces(
+    coverage: np.ndarray, region: np.ndarray, config: SegmentationConfig
+) -> list[np.ndarray]:
+    """Split a component's region where its pieces meet below the contour level.
+
+    Two fragments that touch in the image join into one thresholded component through a few
+    faint edge pixels; at the contour level (half contrast) they are apart. Each piece of at
+    least ``min_pixels`` at that level gets the region pixels nearest to it.
+
+    Returns
+    -------
+    list of (h, w) bool ndarray
+        The region of every piece (one piece: the whole region).
+    """
+    half = ((coverage >= config.contour_level) & region).view(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(half, connectivity=8)
+    big = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= config.min_pixels]
+    if len(big) < 2:
+        return [region]
+    seeds = np.isin(labels, big)
+    _, nearest = cv2.distanceTransformWithLabels(
+        (~seeds).view(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_CCOMP
+    )
+    out = []
+    for k in big:
+        ids = np.unique(nearest[labels == k])
+        out.append(region & np.isin(nearest, ids))
+    return out
+
+
 def _measure_component(
     frame: np.ndarray,
     model: BackgroundModel,
@@ -199,7 +230,7 @@ def _measure_component(
     label: int,
     stat: np.ndarray,
     config: SegmentationConfig,
-) -> dict[str, object]:
+) -> list[dict[str, object]]:
     height, width = frame.shape
     x0, y0, w, h, count = (int(s) for s in stat)
     rx0, ry0 = max(x0 - _ROI_PAD_PX, 0), max(y0 - _ROI_PAD_PX, 0)
@@ -229,44 +260,66 @@ def _measure_component(
     if len(core_values) > _MEDIAN_SAMPLES:  # the median of a regular subsample is plenty
         core_values = core_values[:: len(core_values) // _MEDIAN_SAMPLES]
     level = float(np.median(core_values)) if len(core_values) else float(diff[inside].max())
-    contour = None
-    area = 0.0
     if level > 0:
         coverage = np.where(region, diff / level, 0.0)
-        contour = outer_contour(np.clip(coverage, 0.0, 1.0), config.contour_level)
+        pieces = _pieces(coverage, region, config)
         # Area and centroid are the moments of the coverage estimate: the core counts as
         # covered, the rim and the ring with their unclipped difference / level (zero-mean
         # noise stays unbiased). Exact for a silhouette of uniform contrast, where the
         # polygon of the iso-line, cutting convex edge pixels, comes out slightly small.
         coverage[core] = 1.0
-        area = float(coverage.sum())
-    if area > 0:
-        u = float(coverage.sum(axis=0) @ np.arange(coverage.shape[1]) / area) + rx0
-        v = float(coverage.sum(axis=1) @ np.arange(coverage.shape[0]) / area) + ry0
     else:
-        rows, cols = np.nonzero(inside)
-        area, u, v = float(count), float(cols.mean() + rx0), float(rows.mean() + ry0)
-    if contour is not None and len(contour) >= 3:
-        contour = contour + np.array([rx0, ry0], dtype=np.float64)
-    else:
-        contour = np.empty((0, 2))
-    contrast = float(signed[inside].mean())
-    return {
-        "u_px": float(u),
-        "v_px": float(v),
-        "area_px": float(area),
-        "pixel_count": count,
-        "bbox_u0": x0,
-        "bbox_v0": y0,
-        "bbox_u1": x0 + w - 1,
-        "bbox_v1": y0 + h - 1,
-        "mean_intensity": float(frame[ry0:ry1, rx0:rx1][inside].mean()),
-        "contrast": contrast,
-        "touches_border": bool(x0 == 0 or y0 == 0 or x0 + w == width or y0 + h == height),
-        "method": METHOD,
-        "score": abs(contrast) / model.noise_sigma_dn,
-        "contour_uv_px": contour.ravel().tolist(),
-    }
+        coverage, pieces = np.where(inside, 1.0, 0.0), [region]
+    frame_roi = frame[ry0:ry1, rx0:rx1]
+    rows = []
+    for piece in pieces:
+        mine = np.where(piece, coverage, 0.0)
+        contour = (
+            outer_contour(np.clip(mine, 0.0, 1.0), config.contour_level) if level > 0 else None
+        )
+        pixels = inside & piece
+        if len(pieces) == 1:
+            box = (x0, y0, x0 + w - 1, y0 + h - 1)
+            n_pixels = count
+        else:
+            rr, cc = np.nonzero(pixels)
+            if len(rr) == 0:
+                continue
+            box = (cc.min() + rx0, rr.min() + ry0, cc.max() + rx0, rr.max() + ry0)
+            n_pixels = len(rr)
+        area = float(mine.sum())
+        if area > 0:
+            u = float(mine.sum(axis=0) @ np.arange(mine.shape[1]) / area) + rx0
+            v = float(mine.sum(axis=1) @ np.arange(mine.shape[0]) / area) + ry0
+        else:
+            rr, cc = np.nonzero(pixels)
+            area, u, v = float(n_pixels), float(cc.mean() + rx0), float(rr.mean() + ry0)
+        if contour is not None and len(contour) >= 3:
+            contour = contour + np.array([rx0, ry0], dtype=np.float64)
+        else:
+            contour = np.empty((0, 2))
+        contrast = float(signed[pixels].mean())
+        rows.append(
+            {
+                "u_px": u,
+                "v_px": v,
+                "area_px": area,
+                "pixel_count": int(n_pixels),
+                "bbox_u0": int(box[0]),
+                "bbox_v0": int(box[1]),
+                "bbox_u1": int(box[2]),
+                "bbox_v1": int(box[3]),
+                "mean_intensity": float(frame_roi[pixels].mean()),
+                "contrast": contrast,
+                "touches_border": bool(
+                    box[0] == 0 or box[1] == 0 or box[2] == width - 1 or box[3] == height - 1
+                ),
+                "method": METHOD,
+                "score": abs(contrast) / model.noise_sigma_dn,
+                "contour_uv_px": contour.ravel().tolist(),
+            }
+        )
+    return rows
 
 
 def segment_frame(
@@ -281,7 +334,7 @@ def segment_frame(
     for label in range(1, n_labels):
         if stats[label, cv2.CC_STAT_AREA] < config.min_pixels:
             continue
-        rows.append(_measure_component(frame, model, labels, label, stats[label], config))
+        rows.extend(_measure_component(frame, model, labels, label, stats[label], config))
     return rows
 
 

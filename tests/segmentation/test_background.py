@@ -231,3 +231,28 @@ def test_bad_arguments_name_the_argument():
         _segment(frames.astype(np.float32), model)
     with pytest.raises(InputError, match="frames"):
         _segment(frames[:, :100], model)
+
+
+def test_touching_fragments_are_split_where_they_meet_below_half_contrast():
+    rng = np.random.default_rng(10)
+    model = _model(rng)
+    centers, radius = [(100.0, 120.0), (120.8, 121.5)], 10.0  # edges 0.86 px apart
+    coverage = np.clip(sum(ellipse_coverage(SHAPE, c, (radius, radius)) for c in centers), 0.0, 1.0)
+    frame = _stack([coverage], 600.0, rng)
+    # At the 5 σ threshold the faint pixels between them join the two into one component ...
+    mask = np.abs(frame[0].astype(float) - model.background) > 5 * model.noise_sigma_dn
+    n_components, _ = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    assert n_components - 1 == 1
+    # ... at half contrast they are apart: two detections, each with its own disk's measures.
+    detections = _segment(frame, model)
+    assert len(detections) == 2
+    for row, center in zip(detections.sort_values("u_px").itertuples(), centers, strict=True):
+        # The pixels of the gap hold coverage of both disks and go whole to their nearest
+        # piece: along the ~6 px where the gap is < 1.5 px wide that misattributes a few px²
+        # (measured +1.2 % of 314 px²); 2 %, and the centroid moves by ≲ area error × r / A.
+        assert row.area_px == pytest.approx(np.pi * radius**2, rel=0.02)
+        assert row.u_px == pytest.approx(center[0], abs=0.15)
+        assert row.v_px == pytest.approx(center[1], abs=0.15)
+        assert polygon_area(contour_from_flat(row.contour_uv_px)) == pytest.approx(
+            np.pi * radius**2, rel=0.01
+        )
