@@ -202,3 +202,68 @@ def _constant_key(key: str) -> Callable[[Any, dict[str, Any]], str]:
         return key
 
     return cache_key_fn
+
+
+def map_fragments(
+    func: StepFunction,
+    *,
+    stage: str,
+    store: ArtifactStore,
+    experiment_id: str,
+    fragment_ids: Sequence[int],
+    config: Any = None,
+    input_digests: Mapping[str, str] | Callable[[int], Mapping[str, str]] | None = None,
+    inputs: Callable[[int], Mapping[str, Any]] | None = None,
+    source: str | None = None,
+    orchestration: OrchestrationConfig | None = None,
+    wait_for: Sequence[PrefectFuture[Any]] | None = None,
+) -> dict[int, PrefectFuture[dict[str, Any]]]:
+    """Submit ``func`` once per fragment (``fragment_id`` is passed to it as an input).
+
+    ``input_digests`` and ``inputs`` may be functions of the fragment id, so that each
+    fragment's cache key depends on its own inputs only: a changed fragment reruns alone.
+    Collect the futures with :func:`gather_fragments`.
+    """
+    futures = {}
+    for fragment_id in fragment_ids:
+        digests = input_digests(fragment_id) if callable(input_digests) else input_digests
+        extra = dict(inputs(fragment_id)) if inputs is not None else {}
+        futures[int(fragment_id)] = submit_step(
+            func,
+            stage=stage,
+            store=store,
+            experiment_id=experiment_id,
+            fragment_id=int(fragment_id),
+            config=config,
+            input_digests=digests,
+            source=source,
+            inputs={**extra, "fragment_id": int(fragment_id)},
+            orchestration=orchestration,
+            wait_for=wait_for,
+        )
+    return futures
+
+
+def gather_fragments(
+    futures: Mapping[int, PrefectFuture[dict[str, Any]]],
+) -> tuple[dict[int, dict[str, Any]], dict[int, str]]:
+    """Wait for per-fragment steps; a failed fragment is a result, not an exception.
+
+    Returns
+    -------
+    completed : dict
+        Fragment id → step reference of every fragment that completed (or was cached).
+    failed : dict
+        Fragment id → ``"Type: message"`` of every fragment that failed (its manifest entry
+        holds the traceback).
+    """
+    completed: dict[int, dict[str, Any]] = {}
+    failed: dict[int, str] = {}
+    for fragment_id, future in futures.items():
+        future.wait()
+        outcome = future.result(raise_on_failure=False)
+        if isinstance(outcome, BaseException):
+            failed[fragment_id] = f"{type(outcome).__name__}: {outcome}"
+        else:
+            completed[fragment_id] = outcome
+    return completed, failed

@@ -14,12 +14,6 @@ from pathlib import Path
 import pytest
 from prefect import flow
 from prefect.artifacts import Artifact
-from prefect.client.orchestration import get_client
-from prefect.client.schemas.filters import (
-    FlowRunFilter,
-    FlowRunFilterId,
-    FlowRunFilterParentFlowRunId,
-)
 
 from flows.archive import archive_flow
 from flows.experiment import experiment_flow
@@ -29,6 +23,7 @@ from fragtrack.errors import ArchiveError, StoreError
 from fragtrack.io.manifest import read_entry, read_manifest
 from fragtrack.io.store import ArtifactStore
 from tasks.steps import submit_step
+from tests.flows.prefect_api import child_flow_runs, task_states
 from tests.flows.tiny_archive import FRAMES, write_experiment, write_frames
 
 pytestmark = pytest.mark.xdist_group("prefect")
@@ -41,23 +36,6 @@ def archive(tmp_path: Path) -> Path:
     write_experiment(root / "2026-01" / "exp-b", "exp-b")
     write_experiment(root / "2026-02" / "exp-bad", "exp-bad", frames=False)
     return root
-
-
-def _task_runs(flow_run_ids: list) -> list:
-    with get_client(sync_client=True) as client:
-        return client.read_task_runs(
-            flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=flow_run_ids))
-        )
-
-
-def _child_runs(parent_flow_run_id) -> list:
-    """The child flow runs of a flow run (the experiment runs)."""
-    with get_client(sync_client=True) as client:
-        return client.read_flow_runs(
-            flow_run_filter=FlowRunFilter(
-                parent_flow_run_id=FlowRunFilterParentFlowRunId(any_=[parent_flow_run_id])
-            )
-        )
 
 
 def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
@@ -97,7 +75,7 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
     assert progress is not None and float(progress.data) == pytest.approx(100.0)
 
     # the child experiment runs: exp-bad Failed, the others Completed
-    children = _child_runs(state.state_details.flow_run_id)
+    children = child_flow_runs(state.state_details.flow_run_id)
     by_name = {run.name: run.state.type.value for run in children}
     assert by_name == {
         "experiment-exp-a": "COMPLETED",
@@ -116,14 +94,14 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
         "exp-b": ("completed", True),
         "exp-bad": ("failed", False),
     }
-    children = _child_runs(second.state_details.flow_run_id)
+    children = child_flow_runs(second.state_details.flow_run_id)
     assert [run.name for run in children] == ["experiment-exp-bad"]
     assert read_entry(store, "exp-a", "validate") == first_a
     # run exp-a's flow itself again: Prefect serves its step from the cache (state Cached)
     again = experiment_flow(
         str(archive / "2026-01" / "exp-a"), store_url, "exp-a", return_state=True
     )
-    steps = {run.name: run.state.name for run in _task_runs([again.state_details.flow_run_id])}
+    steps = task_states([again.state_details.flow_run_id], count=1)
     assert steps == {"validate-exp-a": "Cached"}
     assert read_entry(store, "exp-a", "validate") == first_a
 
@@ -135,7 +113,7 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
     assert rerun_result["completed"] == 1 and rerun_result["failed"] == 0
     assert read_manifest(store, "exp-bad").status == "completed"
     assert read_entry(store, "exp-a", "validate") == first_a
-    assert [run.name for run in _child_runs(rerun.state_details.flow_run_id)] == [
+    assert [run.name for run in child_flow_runs(rerun.state_details.flow_run_id)] == [
         "experiment-exp-bad"
     ]
     # nothing left to rerun
