@@ -14,7 +14,9 @@ workers) can record different fragments at once without a lock and without losin
 on a local folder as on S3. :func:`read_manifest` lists the entries and merges them;
 :func:`write_manifest_snapshot` writes the merged view to ``<experiment_id>/manifest.json``
 for people and tools (one writer: the experiment's run, at its end). The entries stay the
-source of truth.
+source of truth. Two runs of the *same* stage and fragment at once (two archive runs started
+together) both write that entry; the last write wins, and since both computed the same thing
+from the same inputs, the entry stays true.
 
 Digests and cache keys
 ----------------------
