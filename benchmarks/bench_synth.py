@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -55,6 +57,13 @@ def _compare_ray_casting(config: SynthConfig) -> None:
     print(f"  trimesh ray_triangle (numpy): {20_000 / native_s / 1e6:6.3f} Mrays/s")
 
 
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and its finished children."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=500)
@@ -78,6 +87,8 @@ def main(argv: list[str] | None = None) -> int:
         _compare_ray_casting(config)
     folder = args.keep or Path(tempfile.mkdtemp(prefix="bench-synth-"))
     marks: list[float] = []
+    load_before = os.getloadavg()[0]
+    cpu_before = _cpu_seconds()
     start = time.perf_counter()
     try:
         write_experiment(
@@ -89,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         total_s = time.perf_counter() - start
         frames_s = marks[-1] - start
+        cpu_s = _cpu_seconds() - cpu_before
+        load_after = os.getloadavg()[0]
         images = 2 * args.frames
         size_mb = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file()) / 1e6
     finally:
@@ -100,7 +113,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"  plan + frames + masks: {frames_s:7.1f} s  ({frames_s / images * 1e3:.0f} ms/image)")
     print(f"  whole experiment:      {total_s:7.1f} s  ({size_mb:.0f} MB written)")
-    print(f"  target ≤ 180 s: {'met' if total_s <= 180.0 else 'NOT met'}")
+    print(
+        f"  CPU time, all processes: {cpu_s:7.1f} s  ({cpu_s / images * 1e3:.0f} ms/image); "
+        f"on {os.cpu_count()} idle cores ≥ {cpu_s / max(os.cpu_count() or 1, 1):.0f} s wall"
+    )
+    print(f"  load average (1 min) before/after: {load_before:.1f} / {load_after:.1f}")
+    print(f"  target ≤ 180 s wall: {'met' if total_s <= 180.0 else 'NOT met'}")
     return 0
 
 
