@@ -90,3 +90,20 @@ def test_intrinsics_from_true_corners_with_tenth_pixel_noise(camera) -> None:
     for key, true_value in (("cx", camera.cx), ("cy", camera.cy)):
         assert abs(getattr(est, key) - true_value) < 3.0 * result.std[key]
     assert residual_distortion_px(est, camera) < 0.15  # 3× the noise-free target's 0.05 px
+
+
+def test_circle_grid_meets_all_three_targets(camera) -> None:
+    # A symmetric circle grid of the same size (9×6 circles, 6 mm pitch): blob centroids average
+    # every edge pixel of a circle, ≈ 0.006 px of noise against ≈ 0.03 px for chessboard corners
+    # (the perspective offset of a 1.5 mm circle's centre, < 0.01 px here, is absorbed). Ten
+    # views give σ(cx), σ(cy) ≈ 0.15 px, so the 0.5 px target holds at > 3 σ.
+    board = BoardSpec("circles", 9, 6, 6.0)
+    views = render_board_views(camera, board, 10, np.random.default_rng(4))
+    points = [detect_board(view.image, board) for view in views]
+    result = calibrate_intrinsics(points, board, (camera.width, camera.height))
+    est = result.camera
+    assert not result.rejected and result.rms_px < 0.02
+    assert abs(est.fx / camera.fx - 1) < 1e-3 and abs(est.fy / camera.fy - 1) < 1e-3
+    assert abs(est.cx - camera.cx) < 0.5 and abs(est.cy - camera.cy) < 0.5
+    assert max(result.std["cx"], result.std["cy"]) < 0.5 / 3.0
+    assert residual_distortion_px(est, camera) < 0.05
