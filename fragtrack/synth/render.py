@@ -231,6 +231,13 @@ class ViewRender:
     boxes: dict[int, tuple[int, int, int, int]]
 
 
+def _rotate(vectors: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """(N, 3) float32 ``vectors @ rotation.T`` (column by column: several times faster than a
+    BLAS call with an inner dimension of 3)."""
+    r = np.asarray(rotation, dtype=np.float32)
+    return vectors[:, 0:1] * r[:, 0] + vectors[:, 1:2] * r[:, 1] + vectors[:, 2:3] * r[:, 2]
+
+
 def _screen_box(camera: Camera, points_rig: np.ndarray) -> tuple[int, int, int, int] | None:
     """Inclusive pixel box (u0, v0, u1, v1) around projected points, clipped; None if outside."""
     uv, depth = project(camera, points_rig, return_depth=True)
@@ -326,13 +333,13 @@ def _background(
                 continue
             u0, v0, u1, v1 = box
             inside = _footprint(camera, on_plane, box)
-            rays = view.directions_cam[v0 : v1 + 1, u0 : u1 + 1][inside] @ rig_from_cam[
-                :3, :3
-            ].T.astype(np.float32)
+            rays = _rotate(
+                view.directions_cam[v0 : v1 + 1, u0 : u1 + 1][inside], rig_from_cam[:3, :3]
+            )
             reach = ((backdrop.point_mm - centre) @ backdrop.normal) / (rays @ backdrop.normal)
             points = centre + rays * reach[:, None]
             obj_from_rig = np.linalg.inv(item.rig_from_obj)
-            origins = points @ obj_from_rig[:3, :3].T + obj_from_rig[:3, 3]
+            origins = _rotate(points.astype(np.float32), obj_from_rig[:3, :3]) + obj_from_rig[:3, 3]
             toward = np.broadcast_to(obj_from_rig[:3, :3] @ light.direction_rig, origins.shape)
             blocked = np.zeros(inside.shape, dtype=bool)
             blocked[inside] = item.model.occludes(origins, toward)
@@ -347,7 +354,7 @@ def _shade(
     lights: tuple[Light, ...],
 ) -> tuple[np.ndarray, np.ndarray]:
     """Distance (N,) and radiance (N,) of camera rays (N, 3) on one fragment (inf/0 = miss)."""
-    directions_obj = directions_cam @ item.obj_from_cam[:3, :3].T.astype(np.float32)
+    directions_obj = _rotate(directions_cam, item.obj_from_cam[:3, :3])
     hit, distance, face, barycentric = item.model.intersect(item.origin_obj, directions_obj)
     radiance = np.zeros(len(directions_cam), dtype=np.float32)
     if np.any(hit):
@@ -358,7 +365,7 @@ def _shade(
             face[hit],
             barycentric[hit],
         )
-        normals_rig = normals @ item.rig_from_obj[:3, :3].T.astype(np.float32)
+        normals_rig = _rotate(normals, item.rig_from_obj[:3, :3])
         radiance[hit] = albedo * lambert(normals_rig, lights)
     return distance, radiance
 
@@ -486,6 +493,7 @@ def _antialias(
     for item in placed:
         bu0, bv0, bu1, bv1 = item.box
         inside = (eu >= bu0) & (eu <= bu1) & (ev >= bv0) & (ev <= bv1)
+        inside[inside] = item.footprint[ev[inside] - bv0, eu[inside] - bu0]
         if not np.any(inside):
             continue
         rows = np.repeat(inside, s * s)

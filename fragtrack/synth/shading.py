@@ -111,7 +111,8 @@ def lambert(normals_rig: np.ndarray, lights: tuple[Light, ...]) -> np.ndarray:
     """(N,) irradiance ``ambient + Σ intensity · max(0, n·l)`` of (N, 3) unit normals."""
     total = np.full(len(normals_rig), AMBIENT, dtype=np.float32)
     for light in lights:
-        cosine = normals_rig @ light.direction_rig.astype(np.float32)
+        lx, ly, lz = light.direction_rig.astype(np.float32)
+        cosine = normals_rig[:, 0] * lx + normals_rig[:, 1] * ly + normals_rig[:, 2] * lz
         total += light.intensity * np.maximum(cosine, 0.0)
     return total
 
