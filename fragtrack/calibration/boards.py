@@ -57,6 +57,32 @@ def _subpix_half_window(corners: np.ndarray, board: BoardSpec) -> int:
     return int(np.clip(0.4 * spacing, 3, 11))
 
 
+MIN_CHARUCO_CORNERS = 8
+
+
+def _detect_charuco(
+    gray: np.ndarray, board: BoardSpec, subpix_half_window: int | None
+) -> np.ndarray | None:
+    """ChArUco corners by ``cv2.aruco.CharucoDetector`` (its own sub-pixel refinement)."""
+    detector = cv2.aruco.CharucoDetector(board.opencv_charuco())
+    corners, ids, _, _ = detector.detectBoard(gray)
+    if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
+        return None
+    ids = ids.ravel()
+    corners = corners.reshape(-1, 2).astype(np.float32)
+    if subpix_half_window is not None:
+        # Only on request: the markers lie 0.15 squares from each corner, and a larger window
+        # takes in their edges (OpenCV's own refinement is kept otherwise).
+        half = int(subpix_half_window)
+        criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
+        corners = cv2.cornerSubPix(
+            gray, corners.reshape(-1, 1, 2), (half, half), (-1, -1), criteria
+        ).reshape(-1, 2)
+    points = np.full((board.n_points, 2), np.nan)
+    points[ids] = corners
+    return points
+
+
 def _blob_detector(image: np.ndarray) -> cv2.SimpleBlobDetector:
     params = cv2.SimpleBlobDetector_Params()
     params.minArea = 12.0
@@ -86,6 +112,8 @@ def detect_board(
     -------
     (N, 2) ndarray or None
         Pixel coordinates in OpenCV's order, or ``None`` when the whole board was not found.
+        ChArUco boards may be seen in part: corners not found are NaN rows (at least
+        :data:`MIN_CHARUCO_CORNERS` must be found).
     """
     if subpix_half_window is not None and subpix_half_window < 1:
         raise InputError(f"is {subpix_half_window}", field="subpix_half_window", expected="≥ 1")
@@ -107,6 +135,8 @@ def detect_board(
             gray, size, flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
         )
         return corners.reshape(-1, 2).astype(np.float64) if found else None
+    if board.pattern == "charuco":
+        return _detect_charuco(gray, board, subpix_half_window)
     grid_flag = (
         cv2.CALIB_CB_SYMMETRIC_GRID if board.pattern == "circles" else cv2.CALIB_CB_ASYMMETRIC_GRID
     )

@@ -34,6 +34,7 @@ from fragtrack.records import Camera
 from fragtrack.synth.targets import BoardSpec
 
 PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
+MIN_POINTS_PER_VIEW = 8
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 
 
@@ -57,7 +58,9 @@ class IntrinsicCalibration:
     rejected : dict of str to str
         View → why it was left out.
     object_point_rms_mm : (3,) ndarray or None
-        RMS of the object-point standard deviations in X, Y, Z (None when not computed).
+        RMS of the object-point standard deviations in X, Y, Z (None when not computed, or
+        when some view saw only part of the board: the object-releasing adjustment needs the
+        same points in every view).
     cam_from_board : dict of str to (4, 4) ndarray
         Board pose of every used view.
     n_points : int
@@ -128,10 +131,10 @@ def _flags(fix_k3: bool) -> int:
 
 
 def _fit(
-    object_points: np.ndarray, views: list[np.ndarray], image_size: tuple[int, int], flags: int
+    views: list[tuple[np.ndarray, np.ndarray]], image_size: tuple[int, int], flags: int
 ) -> tuple:
-    obj = [object_points.astype(np.float32)] * len(views)
-    img = [v.astype(np.float32).reshape(-1, 1, 2) for v in views]
+    obj = [o.astype(np.float32) for o, _ in views]
+    img = [v.astype(np.float32).reshape(-1, 1, 2) for _, v in views]
     return cv2.calibrateCameraExtended(
         obj, img, image_size, None, None, flags=flags, criteria=_CRITERIA
     )
@@ -182,7 +185,9 @@ def calibrate_intrinsics(
     Parameters
     ----------
     image_points : sequence of (N, 2) ndarray or None
-        Detected points per view in the board's order; ``None`` where detection failed.
+        Detected points per view in the board's order; ``None`` where detection failed; NaN
+        rows for points not seen (partial ChArUco views; at least
+        :data:`MIN_POINTS_PER_VIEW` per view).
     board : BoardSpec
         The board (its :meth:`~BoardSpec.object_points` give the model).
     image_size : (int, int)
@@ -229,7 +234,7 @@ def calibrate_intrinsics(
         raise InputError(f"is {min_views}", field="min_views", expected="≥ 2")
     object_points = board.object_points()
     rejected: dict[str, str] = {}
-    detected: dict[str, np.ndarray] = {}
+    detected: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for name, points in zip(names, views_in, strict=True):
         if points is None:
             rejected[name] = "board not found"
@@ -238,7 +243,11 @@ def calibrate_intrinsics(
         if len(array) != board.n_points:
             rejected[name] = f"{len(array)} points instead of {board.n_points}"
             continue
-        detected[name] = array
+        seen = np.all(np.isfinite(array), axis=1)  # NaN rows: not seen (partial ChArUco views)
+        if seen.sum() < MIN_POINTS_PER_VIEW:
+            rejected[name] = f"only {int(seen.sum())} points seen (need {MIN_POINTS_PER_VIEW})"
+            continue
+        detected[name] = (object_points[seen], array[seen])
     active = list(detected)
 
     def too_few() -> CalibrationError:
@@ -253,13 +262,10 @@ def calibrate_intrinsics(
     flags = _flags(not k3_free)
     while True:
         _, K, dist, rvecs, tvecs, std, _, _ = _fit(
-            object_points, [detected[n] for n in active], (width, height), flags
+            [detected[n] for n in active], (width, height), flags
         )
         errors = np.array(
-            [
-                _view_rms(object_points, detected[n], K, dist, rvecs[i], tvecs[i])
-                for i, n in enumerate(active)
-            ]
+            [_view_rms(*detected[n], K, dist, rvecs[i], tvecs[i]) for i, n in enumerate(active)]
         )
         median = float(np.median(errors))
         mad = 1.4826 * float(np.median(np.abs(errors - median)))
@@ -293,8 +299,9 @@ def calibrate_intrinsics(
         dist=dist5,
         pixel_size_mm=pixel_size_mm,
     )
-    n_points = board.n_points * len(active)
-    residual_ss = float(np.sum(errors**2) * board.n_points)
+    counts = np.array([len(detected[n][1]) for n in active])
+    n_points = int(counts.sum())
+    residual_ss = float(np.sum(errors**2 * counts))
     n_unknowns = (9 if k3_free else 8) + 6 * len(active)
     sigma0 = float(np.sqrt(residual_ss / (2 * n_points - n_unknowns)))
     std = np.asarray(std, dtype=np.float64).ravel()
@@ -303,17 +310,16 @@ def calibrate_intrinsics(
     for name in detected:
         if name in per_view:
             continue
-        ok, rvec, tvec = cv2.solvePnP(object_points, detected[name], K, dist)
-        per_view[name] = (
-            _view_rms(object_points, detected[name], K, dist, rvec, tvec) if ok else float("nan")
-        )
+        ok, rvec, tvec = cv2.solvePnP(*detected[name], K, dist)
+        per_view[name] = _view_rms(*detected[name], K, dist, rvec, tvec) if ok else float("nan")
     per_view = {n: per_view[n] for n in names if n in per_view}
     poses = {n: _pose_matrix(rvecs[i], tvecs[i]) for i, n in enumerate(active)}
+    complete = all(int(c) == board.n_points for c in counts)
     object_rms = (
         _object_point_rms(
-            object_points, [detected[n] for n in active], (width, height), board, K, dist, flags
+            object_points, [detected[n][1] for n in active], (width, height), board, K, dist, flags
         )
-        if object_point_precision
+        if object_point_precision and complete
         else None
     )
     return IntrinsicCalibration(

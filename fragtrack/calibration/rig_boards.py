@@ -36,7 +36,8 @@ def calibrate_rig_from_boards(
     board : BoardSpec
         The board.
     points0, points1 : sequence of (N, 2) ndarray or None
-        Detected board points of each image pair (same order); ``None`` where not found.
+        Detected board points of each image pair (same order); ``None`` where not found, NaN
+        rows for points not seen (a pair needs 8 points seen in both images).
     names : sequence of str, optional
         A name per pair, for the report.
     min_pairs : int
@@ -53,20 +54,31 @@ def calibrate_rig_from_boards(
             f"{len(points0)} and {len(points1)} views", field="points1", expected="one per pair"
         )
     names = [f"pair{i:02d}" for i in range(len(points0))] if names is None else list(names)
-    used = [
-        i
-        for i, (a, b) in enumerate(zip(points0, points1, strict=True))
-        if a is not None and b is not None
-    ]
+    seen: dict[int, np.ndarray] = {}
+    for i, (a, b) in enumerate(zip(points0, points1, strict=True)):
+        if a is None or b is None:
+            continue
+        # points seen in both images (partial ChArUco views carry NaN rows)
+        both = np.all(np.isfinite(np.asarray(a, np.float64).reshape(-1, 2)), axis=1) & np.all(
+            np.isfinite(np.asarray(b, np.float64).reshape(-1, 2)), axis=1
+        )
+        if both.sum() >= 8:
+            seen[i] = both
+    used = list(seen)
     if len(used) < min_pairs:
         missing = [names[i] for i in range(len(names)) if i not in used]
         raise CalibrationError(
             f"the board was found in both images of only {len(used)} pairs (need {min_pairs}); "
             f"not in both: {missing}"
         )
-    obj = [board.object_points().astype(np.float32)] * len(used)
-    img0 = [np.asarray(points0[i], np.float32).reshape(-1, 1, 2) for i in used]
-    img1 = [np.asarray(points1[i], np.float32).reshape(-1, 1, 2) for i in used]
+    object_points = board.object_points()
+    obj = [object_points[seen[i]].astype(np.float32) for i in used]
+    img0 = [
+        np.asarray(points0[i], np.float32).reshape(-1, 2)[seen[i]].reshape(-1, 1, 2) for i in used
+    ]
+    img1 = [
+        np.asarray(points1[i], np.float32).reshape(-1, 2)[seen[i]].reshape(-1, 1, 2) for i in used
+    ]
     rms, *_, rotation, translation, _, _ = cv2.stereoCalibrate(
         obj,
         img0,
@@ -84,8 +96,8 @@ def calibrate_rig_from_boards(
     residuals = []
     per_pair = {}
     for i in used:
-        x0 = undistort_points(cam0, np.asarray(points0[i], np.float64).reshape(-1, 2))
-        x1 = undistort_points(cam1, np.asarray(points1[i], np.float64).reshape(-1, 2))
+        x0 = undistort_points(cam0, np.asarray(points0[i], np.float64).reshape(-1, 2)[seen[i]])
+        x1 = undistort_points(cam1, np.asarray(points1[i], np.float64).reshape(-1, 2)[seen[i]])
         distances = epipolar_distances(F, x0, x1)
         per_pair[names[i]] = float(np.sqrt(np.mean(distances**2)))
         residuals.append(distances)

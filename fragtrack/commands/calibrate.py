@@ -37,8 +37,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     intrinsics.add_argument(
         "--board",
         required=True,
-        help="chessboard:COLSxROWS (inner corners), circles:COLSxROWS or acircles:COLSxROWS",
+        help="chessboard:COLSxROWS (inner corners), circles:COLSxROWS, acircles:COLSxROWS or "
+        "charuco:COLSxROWS (squares)",
     )
+    intrinsics.add_argument(
+        "--marker-mm", type=float, help="ChArUco marker side, mm (0.7 × square)"
+    )
+    intrinsics.add_argument("--dictionary", help="ChArUco cv2.aruco dictionary (DICT_4X4_250)")
     intrinsics.add_argument(
         "--square-mm", required=True, type=float, help="square side or circle spacing, mm"
     )
@@ -73,17 +78,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _board_spec(spec: Any) -> BoardSpec:
-    if spec.pattern not in ("chessboard", "circles", "acircles"):
-        raise ArchiveError(
-            f"board pattern {spec.pattern!r} is not supported by the calibration",
-            field="targets.board.pattern",
-            expected="chessboard, circles or acircles",
+    if spec.pattern == "charuco":
+        return BoardSpec(
+            "charuco", spec.cols, spec.rows, spec.square_mm, spec.marker_mm, spec.dictionary
         )
     return BoardSpec(spec.pattern, spec.cols, spec.rows, spec.square_mm)
 
 
 def _run_intrinsics(args: argparse.Namespace) -> int:
     board = parse_board(args.board, args.square_mm)
+    if board.pattern == "charuco":
+        board = BoardSpec(
+            "charuco", board.cols, board.rows, board.square_mm, args.marker_mm, args.dictionary
+        )
     names = [str(path) for path in args.images]
     images = [read_target_image(path) for path in args.images]
     sizes = {(image.shape[1], image.shape[0]) for image in images}

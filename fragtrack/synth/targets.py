@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Literal
 
+import cv2
 import numpy as np
 from scipy.special import erf
 
@@ -32,8 +33,11 @@ from fragtrack.camera import pixels_to_normalized, project
 from fragtrack.errors import InputError
 from fragtrack.records import Camera, Rig
 
-Pattern = Literal["chessboard", "circles", "acircles"]
-PATTERNS: tuple[str, ...] = ("chessboard", "circles", "acircles")
+Pattern = Literal["chessboard", "circles", "acircles", "charuco"]
+PATTERNS: tuple[str, ...] = ("chessboard", "circles", "acircles", "charuco")
+DEFAULT_ARUCO_DICTIONARY = "DICT_4X4_250"
+_TEXELS_PER_SQUARE = 96
+_SUPERSAMPLE = 4
 
 BLACK = 0.10
 WHITE = 0.90
@@ -50,21 +54,30 @@ class BoardSpec:
 
     Parameters
     ----------
-    pattern : {"chessboard", "circles", "acircles"}
+    pattern : {"chessboard", "circles", "acircles", "charuco"}
         Chessboard (``cols × rows`` inner corners), symmetric circle grid or OpenCV's
         asymmetric circle grid (``cols`` circles per row, ``rows`` rows, every other row shifted
-        by ``square_mm``; circles of one row are ``2·square_mm`` apart).
+        by ``square_mm``; circles of one row are ``2·square_mm`` apart), or a ChArUco board
+        (OpenCV's ``CharucoBoard``: ``cols × rows`` *squares*, ArUco markers in the white ones,
+        ``(cols − 1)(rows − 1)`` corners that may be seen in part).
     cols, rows : int
-        Inner corners or circles along the board's X and Y axes (OpenCV's ``patternSize``).
+        Inner corners or circles along the board's X and Y axes (OpenCV's ``patternSize``);
+        squares for ChArUco.
     square_mm : float
-        Square side (chessboard), circle spacing (symmetric grid) or half the in-row spacing
-        (asymmetric grid, as in OpenCV's samples).
+        Square side (chessboard, ChArUco), circle spacing (symmetric grid) or half the in-row
+        spacing (asymmetric grid, as in OpenCV's samples).
+    marker_mm : float, optional
+        ChArUco only: marker side (default 0.7 × ``square_mm``).
+    dictionary : str, optional
+        ChArUco only: the ``cv2.aruco`` dictionary name (default ``DICT_4X4_250``).
     """
 
     pattern: Pattern
     cols: int
     rows: int
     square_mm: float
+    marker_mm: float | None = None
+    dictionary: str | None = None
 
     def __post_init__(self) -> None:
         if self.pattern not in PATTERNS:
@@ -77,21 +90,58 @@ class BoardSpec:
         if not float(self.square_mm) > 0:
             raise InputError(f"is {self.square_mm}", field="square_mm", expected="> 0 mm")
         object.__setattr__(self, "square_mm", float(self.square_mm))
+        if self.pattern != "charuco":
+            if self.marker_mm is not None or self.dictionary is not None:
+                raise InputError(
+                    "is only for ChArUco boards", field="marker_mm/dictionary", expected="None"
+                )
+            return
+        marker = 0.7 * self.square_mm if self.marker_mm is None else float(self.marker_mm)
+        if not 0 < marker < self.square_mm:
+            raise InputError(f"is {marker}", field="marker_mm", expected="in (0, square_mm)")
+        object.__setattr__(self, "marker_mm", marker)
+        name = DEFAULT_ARUCO_DICTIONARY if self.dictionary is None else str(self.dictionary)
+        if not name.startswith("DICT_") or not hasattr(cv2.aruco, name):
+            raise InputError(f"is {name!r}", field="dictionary", expected="a cv2.aruco DICT_ name")
+        object.__setattr__(self, "dictionary", name)
+        markers = (self.cols * self.rows) // 2
+        capacity = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, name)).bytesList.shape[0]
+        if markers > capacity:
+            raise InputError(
+                f"needs {markers} markers but {name} holds {capacity}",
+                field="dictionary",
+                expected="a larger dictionary or a smaller board",
+            )
 
     @property
     def pattern_size(self) -> tuple[int, int]:
-        """``(cols, rows)``, OpenCV's ``patternSize``."""
+        """``(cols, rows)``, OpenCV's ``patternSize`` (squares for ChArUco)."""
         return (self.cols, self.rows)
 
     @property
     def n_points(self) -> int:
+        if self.pattern == "charuco":
+            return (self.cols - 1) * (self.rows - 1)
         return self.cols * self.rows
+
+    def opencv_charuco(self) -> cv2.aruco.CharucoBoard:
+        """The ``cv2.aruco.CharucoBoard`` of a ChArUco spec (mm units)."""
+        if self.pattern != "charuco":
+            raise InputError(f"is {self.pattern!r}", field="pattern", expected="'charuco'")
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, str(self.dictionary)))
+        return cv2.aruco.CharucoBoard(
+            (self.cols, self.rows), self.square_mm, float(self.marker_mm), dictionary
+        )
 
     def object_points(self) -> np.ndarray:
         """(N, 3) corner or circle centres in the board frame (mm, Z = 0), OpenCV's order.
 
-        Row by row (``rows`` rows along +Y), each row ``cols`` points along +X.
+        Row by row (``rows`` rows along +Y), each row ``cols`` points along +X. ChArUco: the
+        board's ``getChessboardCorners()`` (origin at the outer corner of the squares; a
+        corner's index is its ChArUco id).
         """
+        if self.pattern == "charuco":
+            return np.asarray(self.opencv_charuco().getChessboardCorners(), dtype=np.float64)
         i, j = np.meshgrid(np.arange(self.rows), np.arange(self.cols), indexing="ij")
         i, j = i.ravel().astype(np.float64), j.ravel().astype(np.float64)
         x = (2.0 * j + i % 2) if self.pattern == "acircles" else j
@@ -101,7 +151,7 @@ class BoardSpec:
         """``(x_min, x_max, y_min, y_max)`` of the physical plate, white margin included."""
         s = self.square_mm
         points = self.object_points()
-        margin = 2.0 * s if self.pattern == "chessboard" else 1.0 * s
+        margin = 2.0 * s if self.pattern in ("chessboard", "charuco") else 1.0 * s
         return (
             float(points[:, 0].min() - margin),
             float(points[:, 0].max() + margin),
@@ -297,11 +347,56 @@ def render_board_image(
         )
         checker_value = 0.5 * (WHITE + BLACK) + 0.5 * (WHITE - BLACK) * checker
         face = inside * checker_value + (1.0 - inside) * WHITE
+    elif board.pattern == "charuco":
+        face = _charuco_face(board, x, y, blur_sigma_px)
     else:
         disc = _circle_coverage(board, x, y, jac, sigma_px)
         face = disc * BLACK + (1.0 - disc) * WHITE
     value = plate * face + (1.0 - plate) * BACKDROP
     return np.where(hit, value, BACKDROP)
+
+
+@lru_cache(maxsize=4)
+def _charuco_texture(board: BoardSpec) -> np.ndarray:
+    size = (board.cols * _TEXELS_PER_SQUARE, board.rows * _TEXELS_PER_SQUARE)
+    texture = board.opencv_charuco().generateImage(size, marginSize=0, borderBits=1)
+    scaled = (BLACK + (WHITE - BLACK) * (texture.astype(np.float32) / 255.0)).astype(np.float32)
+    scaled.setflags(write=False)
+    return scaled
+
+
+def _charuco_face(
+    board: BoardSpec, x: np.ndarray, y: np.ndarray, blur_sigma_px: float
+) -> np.ndarray:
+    """A ChArUco board by texture mapping (markers are not analytic shapes).
+
+    OpenCV's own board image (``generateImage``, 96 texels per square) is looked up bilinearly
+    at 4 × 4 sub-pixel positions per pixel (board coordinates interpolated from the pixel
+    centres' exact ones; the map is smooth), box-averaged to the pixel and blurred by the lens.
+    """
+    height, width = x.shape
+    factor = _SUPERSAMPLE
+    texels_per_mm = _TEXELS_PER_SQUARE / board.square_mm
+    # cv2.resize puts sub-sample k of pixel i at i + (k + 0.5)/factor − 0.5, as we want.
+    map_x = cv2.resize(
+        x.astype(np.float32), (width * factor, height * factor), interpolation=cv2.INTER_LINEAR
+    )
+    map_y = cv2.resize(
+        y.astype(np.float32), (width * factor, height * factor), interpolation=cv2.INTER_LINEAR
+    )
+    texture = _charuco_texture(board)
+    samples = cv2.remap(
+        texture,
+        map_x * texels_per_mm - 0.5,
+        map_y * texels_per_mm - 0.5,
+        interpolation=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=WHITE,
+    )
+    face = cv2.resize(samples, (width, height), interpolation=cv2.INTER_AREA).astype(np.float64)
+    if blur_sigma_px > 0:
+        face = cv2.GaussianBlur(face, (0, 0), blur_sigma_px)
+    return face
 
 
 def _rotation(axis_angle: np.ndarray) -> np.ndarray:
@@ -331,7 +426,9 @@ def _pattern_corners(board: BoardSpec) -> np.ndarray:
     """
     s = board.square_mm
     points = board.object_points()
-    reach = 1.5 * s if board.pattern == "chessboard" else board.circle_radius_mm + 0.5 * s
+    reach = (
+        1.5 * s if board.pattern in ("chessboard", "charuco") else board.circle_radius_mm + 0.5 * s
+    )
     x0, x1 = points[:, 0].min() - reach, points[:, 0].max() + reach
     y0, y1 = points[:, 1].min() - reach, points[:, 1].max() + reach
     return np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0]])
