@@ -80,11 +80,17 @@ class StereoConfig:
     """Settings of epipolar correspondence between two cameras (:mod:`fragtrack.stereo`)."""
 
     max_epipolar_px: float = 6.0
-    """Gate: largest symmetric epipolar distance of two centroids (undistorted pixels)."""
+    """Gate: largest symmetric epipolar distance of two centroids (undistorted pixels), for
+    small detections; it grows with their size like ``epipolar_scale_px`` below."""
     min_extent_iou: float = 0.3
     """Gate: smallest overlap of the two silhouettes' pencils of epipolar planes."""
     epipolar_scale_px: float = 1.0
-    """Epipolar distance that costs as much as ``extent_weight`` × (1 − IoU) of 1."""
+    """Epipolar distance that costs as much as ``extent_weight`` × (1 − IoU) of 1 ..."""
+    epipolar_size_fraction: float = 0.02
+    """... plus this fraction of sqrt(area) of the smaller detection: silhouette centroids are
+    off the projection of one 3D point by a few % of the fragment's size."""
+    pair_border_detections: bool = False
+    """Pair detections that touch the image border (cut silhouettes: biased centroids)."""
     extent_weight: float = 4.0
     """Weight of the extent (epipolar-plane interval) mismatch in the cost."""
     ambiguity_margin: float = 1.0

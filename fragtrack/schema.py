@@ -206,7 +206,7 @@ MATCHES = TableSchema(
         ("extent_iou", "float64", "overlap of the two views' pencils of epipolar planes"),
         ("cost", "float64", "assignment cost; NaN for one-view rows"),
         ("n_candidates", "int64", "candidates inside the gate for this row's detection(s)"),
-        ("status", "string", "matched | ambiguous | split | single_view"),
+        ("status", "string", "matched | ambiguous | split | single_view | border"),
         ("ambiguous", "bool", "another candidate inside the gate had a similar cost"),
         ("unequal_counts", "bool", "the two cameras have different detection counts this frame"),
     ),

@@ -46,6 +46,7 @@ from fragtrack.schema import MATCHES, from_records
 from fragtrack.segmentation.contours import contour_from_flat, polygon_area, polygon_centroid
 
 _OUT_OF_GATE = 1e9
+_BAND_VERTICES = 256
 SPLIT_COVERAGE = 0.9
 """A lone detection's pencil interval must lie this much inside a merged blob's interval ..."""
 SPLIT_EXPLAINED = 0.9
@@ -94,6 +95,18 @@ class EpipolarPencil:
         the same for either centre C, hence the same angle in both cameras.
         """
         _, directions = cam.unproject(camera, uv)
+        return self._angles_of(directions)
+
+    def angles_undistorted(self, camera: Camera, uv_undistorted: np.ndarray) -> np.ndarray:
+        """As :meth:`angles`, for (N, 2) pixels already free of lens distortion."""
+        xy = (np.asarray(uv_undistorted, dtype=np.float64) - [camera.cx, camera.cy]) / [
+            camera.fx,
+            camera.fy,
+        ]
+        directions = np.column_stack([xy, np.ones(len(xy))]) @ camera.rotation_cam_from_rig
+        return self._angles_of(directions)
+
+    def _angles_of(self, directions: np.ndarray) -> np.ndarray:
         normals = np.cross(self.baseline, directions)
         return np.arctan2(normals @ self.e2, normals @ self.e1)
 
@@ -219,6 +232,7 @@ class _Side:
 
     camera: Camera
     rows: pd.DataFrame
+    distorted: np.ndarray
     undistorted: np.ndarray
     low: np.ndarray
     high: np.ndarray
@@ -227,14 +241,27 @@ class _Side:
     def ids(self) -> np.ndarray:
         return self.rows["detection_id"].to_numpy()
 
+    @property
+    def area(self) -> np.ndarray:
+        if "area_px" not in self.rows:
+            return np.zeros(len(self.rows))
+        return np.maximum(self.rows["area_px"].to_numpy(np.float64), 0.0)
+
     def uv(self, index: int) -> tuple[float, float]:
-        row = self.rows.iloc[index]
-        return float(row["u_px"]), float(row["v_px"])
+        return float(self.distorted[index, 0]), float(self.distorted[index, 1])
+
+    def split_border(self) -> tuple[_Side, _Side]:
+        """(detections off the border, detections touching it)."""
+        if "touches_border" not in self.rows:
+            return self, self.take(np.empty(0, dtype=np.int64))
+        border = self.rows["touches_border"].to_numpy(bool)
+        return self.take(np.flatnonzero(~border)), self.take(np.flatnonzero(border))
 
     def take(self, index: np.ndarray) -> _Side:
         return _Side(
             self.camera,
             self.rows.iloc[index],
+            self.distorted[index],
             self.undistorted[index],
             self.low[index],
             self.high[index],
@@ -243,24 +270,21 @@ class _Side:
 
 def _clip_by(
     polygon: np.ndarray, values: np.ndarray, angles: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Sutherland–Hodgman: the part of a polygon where ``values ≥ 0`` (linear along edges)."""
-    out_points, out_values, out_angles = [], [], []
-    n = len(polygon)
-    for k in range(n):
-        p, q = polygon[k], polygon[(k + 1) % n]
-        fp, fq = values[k], values[(k + 1) % n]
-        ap, aq = angles[k], angles[(k + 1) % n]
-        if fp >= 0:
-            out_points.append(p)
-            out_values.append(fp)
-            out_angles.append(ap)
-        if (fp >= 0) != (fq >= 0):
-            s = fp / (fp - fq)
-            out_points.append(p + s * (q - p))
-            out_values.append(0.0)
-            out_angles.append(ap + s * (aq - ap))
-    return np.array(out_points).reshape(-1, 2), np.array(out_values), np.array(out_angles)
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sutherland–Hodgman: the part of a polygon where ``values ≥ 0`` (linear along edges).
+
+    Returns the clipped polygon's vertices and their (interpolated) plane angles.
+    """
+    following = np.roll(values, -1)
+    keep = values >= 0
+    cross = keep != (following >= 0)
+    step = np.where(cross, values / np.where(cross, values - following, 1.0), 0.0)
+    crossing = polygon + step[:, None] * (np.roll(polygon, -1, axis=0) - polygon)
+    crossing_angles = angles + step * (np.roll(angles, -1) - angles)
+    points = np.stack([polygon, crossing], axis=1).reshape(-1, 2)
+    point_angles = np.stack([angles, crossing_angles], axis=1).reshape(-1)
+    valid = np.stack([keep, cross], axis=1).reshape(-1)
+    return points[valid], point_angles[valid]
 
 
 def band_centroid(
@@ -286,13 +310,15 @@ def band_centroid(
     """
     if len(contour) < 3:
         return None
+    if len(contour) > _BAND_VERTICES:  # ~1 px vertex spacing: a coarser polygon will do
+        contour = contour[:: -(-len(contour) // _BAND_VERTICES)]
     polygon = cam.undistort_points(camera, contour)
     center = 0.5 * (low + high)
-    angles = center + _wrap(pencil.angles(camera, contour) - center)
-    polygon, _, angles = _clip_by(polygon, angles - low, angles)
+    angles = center + _wrap(pencil.angles_undistorted(camera, polygon) - center)
+    polygon, angles = _clip_by(polygon, angles - low, angles)
     if len(polygon) < 3:
         return None
-    polygon, _, _ = _clip_by(polygon, high - angles, angles)
+    polygon, _ = _clip_by(polygon, high - angles, angles)
     if len(polygon) < 3 or polygon_area(polygon) < 1.0:
         return None
     return cam.distort_points(camera, polygon_centroid(polygon)[None, :])[0]
@@ -338,9 +364,10 @@ def match_detections(
     for camera in (cam_a, cam_b):
         rows = detections[detections["camera_id"] == camera.camera_id]
         rows = rows.sort_values(["frame", "detection_id"], kind="stable").reset_index(drop=True)
-        undistorted = cam.undistort_points(camera, rows[["u_px", "v_px"]].to_numpy(np.float64))
+        distorted = rows[["u_px", "v_px"]].to_numpy(np.float64)
+        undistorted = cam.undistort_points(camera, distorted)
         _, low, high = plane_intervals(pencil, camera, rows)
-        sides[camera.camera_id] = _Side(camera, rows, undistorted, low, high)
+        sides[camera.camera_id] = _Side(camera, rows, distorted, undistorted, low, high)
     side_a, side_b = sides[cam_a.camera_id], sides[cam_b.camera_id]
     groups_a = side_a.rows.groupby("frame").indices
     groups_b = side_b.rows.groupby("frame").indices
@@ -357,10 +384,40 @@ def match_detections(
             "camera_id_b": cam_b.camera_id,
             "unequal_counts": len(ia) != len(ib),
         }
-        records.extend(
-            _match_frame(base, fundamental, pencil, side_a.take(ia), side_b.take(ib), config)
-        )
+        frame_a, frame_b = side_a.take(ia), side_b.take(ib)
+        if not config.pair_border_detections:
+            frame_a, border_a = frame_a.split_border()
+            frame_b, border_b = frame_b.split_border()
+            records.extend(_lone_rows(base, border_a, "a", "border"))
+            records.extend(_lone_rows(base, border_b, "b", "border"))
+        records.extend(_match_frame(base, fundamental, pencil, frame_a, frame_b, config))
     return from_records(records, MATCHES)
+
+
+def _lone_rows(
+    base: dict[str, object], side: _Side, which: str, status: str, counts: np.ndarray | None = None
+) -> list[dict[str, object]]:
+    """Rows of detections of one camera that have no partner."""
+    rows = []
+    for index in range(len(side.ids)):
+        u, v = side.uv(index)
+        uv_a = (u, v) if which == "a" else (np.nan, np.nan)
+        uv_b = (u, v) if which == "b" else (np.nan, np.nan)
+        rows.append(
+            {
+                **base,
+                **_NO_PAIR,
+                "detection_id_a": int(side.ids[index]) if which == "a" else -1,
+                "detection_id_b": int(side.ids[index]) if which == "b" else -1,
+                "u_a_px": uv_a[0],
+                "v_a_px": uv_a[1],
+                "u_b_px": uv_b[0],
+                "v_b_px": uv_b[1],
+                "n_candidates": 0 if counts is None else int(counts[index]),
+                "status": status,
+            }
+        )
+    return rows
 
 
 _NO_PAIR = {
@@ -488,8 +545,11 @@ def _match_frame(
         iou = _interval_iou(
             side_a.low[:, None], side_a.high[:, None], side_b.low[None, :], side_b.high[None, :]
         )
-        cost = d_sym / config.epipolar_scale_px + config.extent_weight * (1.0 - iou)
-        inside = (d_sym <= config.max_epipolar_px) & (iou >= config.min_extent_iou)
+        size = np.sqrt(np.minimum(side_a.area[:, None], side_b.area[None, :]))
+        scale = config.epipolar_scale_px + config.epipolar_size_fraction * size
+        cost = d_sym / scale + config.extent_weight * (1.0 - iou)
+        gate = config.max_epipolar_px * scale / config.epipolar_scale_px
+        inside = (d_sym <= gate) & (iou >= config.min_extent_iou)
         gated = np.where(inside, cost, _OUT_OF_GATE)
         for i, j in zip(*linear_sum_assignment(gated), strict=True):
             if not inside[i, j]:
@@ -528,36 +588,22 @@ def _match_frame(
     out.extend(split)
     lonely_a = [i for i in lonely_a if i not in used_a]
     lonely_b = [j for j in lonely_b if j not in used_b]
-    for i in lonely_a:
-        u, v = side_a.uv(i)
-        out.append(
-            {
-                **base,
-                **_NO_PAIR,
-                "detection_id_a": int(ids_a[i]),
-                "detection_id_b": -1,
-                "u_a_px": u,
-                "v_a_px": v,
-                "u_b_px": np.nan,
-                "v_b_px": np.nan,
-                "n_candidates": int(inside[i].sum()),
-                "status": "single_view",
-            }
+    out.extend(
+        _lone_rows(
+            base,
+            side_a.take(np.array(lonely_a, dtype=np.int64)),
+            "a",
+            "single_view",
+            inside.sum(axis=1)[lonely_a],
         )
-    for j in lonely_b:
-        u, v = side_b.uv(j)
-        out.append(
-            {
-                **base,
-                **_NO_PAIR,
-                "detection_id_a": -1,
-                "detection_id_b": int(ids_b[j]),
-                "u_a_px": np.nan,
-                "v_a_px": np.nan,
-                "u_b_px": u,
-                "v_b_px": v,
-                "n_candidates": int(inside[:, j].sum()),
-                "status": "single_view",
-            }
+    )
+    out.extend(
+        _lone_rows(
+            base,
+            side_b.take(np.array(lonely_b, dtype=np.int64)),
+            "b",
+            "single_view",
+            inside.sum(axis=0)[lonely_b],
         )
+    )
     return out

@@ -198,3 +198,22 @@ def test_fragments_merged_in_one_view_are_split_by_epipolar_bands(merged_in):
         # The overlap of the two bands is counted in both parts: a bias of a fraction of the
         # radius, far below the 4 mm separation of the two.
         assert error < 0.3 * radii[k]
+
+
+def test_detections_cut_by_the_border_are_not_paired_unless_asked():
+    cam_a, cam_b = rig().cameras
+    rng = np.random.default_rng(6)
+    centers = CENTER_MM + rng.uniform(-20, 20, (1, 3, 3))
+    detections, truth = detections_of(
+        rig(), np.array([0]), centers, np.array([2.0, 3.0, 4.0]), noise_px=0.0, rng=rng
+    )
+    cut = (detections.camera_id == "cam1") & (detections.detection_id == 0)
+    detections.loc[cut, "touches_border"] = True
+    matches = match_detections(detections, cam_a, cam_b, StereoConfig())
+    border = matches[matches.status == "border"]
+    assert list(border.detection_id_b) == [0] and (border.detection_id_a == -1).all()
+    assert (matches.status == "matched").sum() == 2
+    assert (matches.status == "single_view").sum() == 1  # its partner in camera a
+    paired = match_detections(detections, cam_a, cam_b, StereoConfig(pair_border_detections=True))
+    assert (paired.status == "matched").sum() == 3
+    assert _truth_pairs(paired, truth, "cam0", "cam1").all()
