@@ -26,6 +26,8 @@ from fragtrack.records import Camera, Rig
 from fragtrack.synth.targets import BoardSpec
 
 NamedImages = Sequence[tuple[str, np.ndarray]]
+MAX_BOARD_EPIPOLAR_RMS_PX = 3.0
+"""Board pairs that disagree more than this were not taken simultaneously."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,6 +147,13 @@ def calibrate_experiment(
                 [detections[cid][names1[j]] for _, j in pairs],
                 names=[names0[i] for i, _ in pairs],
             )
+            if result.epipolar_rms_px > MAX_BOARD_EPIPOLAR_RMS_PX:
+                raise CalibrationError(
+                    f"the board images of {reference!r} and {cid!r} paired by file name do not "
+                    f"share one epipolar geometry (RMS {result.epipolar_rms_px:.2f} px > "
+                    f"{MAX_BOARD_EPIPOLAR_RMS_PX} px): were they taken at the same time? "
+                    "Orient the rig from sphere images instead"
+                )
         else:
             raise CalibrationError(
                 f"nothing to orient camera {cid!r} against {reference!r}: neither sphere images "

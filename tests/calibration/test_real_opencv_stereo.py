@@ -143,3 +143,32 @@ def test_command_line_bad_board_is_an_input_error(shared_data, capsys) -> None:
     image = str(shared_data / "opencv_stereo" / "left01.jpg")
     code = main(["calibrate", "intrinsics", image, "--board", "chess:9x6", "--square-mm", "25"])
     assert code == 2 and "board" in capsys.readouterr().err
+
+
+def test_experiment_workflow_orients_from_simultaneous_board_pairs(images) -> None:
+    from fragtrack.calibration.workflow import calibrate_experiment
+
+    sizes = {"left": (640, 480), "right": (640, 480)}
+    result = calibrate_experiment(
+        ["left", "right"],
+        sizes,
+        board=BOARD,
+        board_images=images,  # names differ (left01/right01): paired by position
+        sphere_images={},
+        sphere_diameter_mm=None,
+    )
+    orientation = result.orientations["right"]
+    assert orientation.method == "boards" and orientation.epipolar_rms_px < 0.4
+    assert result.rig.camera_ids == ("left", "right")
+    assert set(result.intrinsics) == {"left", "right"}
+    # pairs that were not taken together do not share an epipolar geometry: a clear error
+    shuffled = {"left": images["left"], "right": images["right"][3:] + images["right"][:3]}
+    with pytest.raises(CalibrationError, match="same time"):
+        calibrate_experiment(
+            ["left", "right"],
+            sizes,
+            board=BOARD,
+            board_images=shuffled,
+            sphere_images={},
+            sphere_diameter_mm=None,
+        )
