@@ -20,7 +20,7 @@ from fragtrack.config import SynthConfig
 from fragtrack.errors import InputError
 from fragtrack.records import Rig
 from fragtrack.schema import GT_FRAGMENTS, GT_POSES, from_records
-from fragtrack.synth.effects import DustCloud, expose, make_dust
+from fragtrack.synth.effects import BIT_DEPTHS, DustCloud, expose, make_dust
 from fragtrack.synth.motion import SCENARIOS, Trajectory, plan_trajectories
 from fragtrack.synth.render import CameraView, FragmentModel, ViewRender, render_view
 from fragtrack.synth.rig import GRAVITY_RIG_MM_S2, make_rig, working_point
@@ -97,6 +97,10 @@ def _check_config(config: SynthConfig) -> None:
         raise InputError(f"is {config.fragments}", field="fragments", expected="≤ 65535")
     if not config.fps > 0:
         raise InputError(f"is {config.fps}", field="fps", expected="a positive frame rate")
+    if config.bit_depth not in BIT_DEPTHS:
+        raise InputError(f"is {config.bit_depth}", field="bit_depth", expected=str(BIT_DEPTHS))
+    if not 0 <= config.noise_sigma < 0.5:
+        raise InputError(f"is {config.noise_sigma}", field="noise_sigma", expected="in [0, 0.5)")
 
 
 def plan_experiment(experiment_id: str, config: SynthConfig, seed: int) -> ExperimentPlan:

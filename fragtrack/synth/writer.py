@@ -3,7 +3,9 @@
 The only module of :mod:`fragtrack.synth` that touches files, and only through
 :mod:`fragtrack.io`. Frames can be rendered by several processes: each worker rebuilds the
 experiment's plan from its seed (plans are deterministic), renders its share of frames and
-writes them, so the result does not depend on the number of workers.
+writes them, so the result does not depend on the number of workers. Workers are started with
+``spawn``: a script that calls :func:`write_experiment` with ``workers > 1`` needs the usual
+``if __name__ == "__main__":`` guard.
 """
 
 from __future__ import annotations
@@ -247,6 +249,12 @@ def write_experiment(
     if int(config.workers) != config.workers or config.workers < 1:
         raise InputError(f"is {config.workers}", field="workers", expected="an integer ≥ 1")
     folder = Path(folder)
+    if folder.exists() and any(folder.iterdir()):
+        raise InputError(
+            "exists and is not empty",
+            path=folder,
+            expected="a new or empty folder (old frames would mix with the new ones)",
+        )
     plan = plan_experiment(experiment_id, config, seed)
     projections, truth_targets = _render_all(folder, plan, int(config.workers), progress)
     ground_truth = folder / "ground_truth"

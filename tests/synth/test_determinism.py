@@ -6,8 +6,10 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from fragtrack.config import SynthConfig
+from fragtrack.errors import InputError
 from fragtrack.synth.archive import experiment_seed
 from fragtrack.synth.experiment import plan_experiment, poses_table, render_frame
 from fragtrack.synth.writer import write_experiment
@@ -45,3 +47,9 @@ def test_different_seed_different_experiment() -> None:
     again = render_frame(plan_experiment("e", TINY, 1), "cam0", 2)
     assert np.array_equal(again.image, image_a)
     assert experiment_seed(0, 0) != experiment_seed(0, 1) != experiment_seed(1, 0)
+
+
+def test_refuses_a_folder_that_is_not_empty(tmp_path: Path) -> None:
+    (tmp_path / "old.txt").write_text("frames of another run")
+    with pytest.raises(InputError, match="not empty"):
+        write_experiment(tmp_path, "exp-000", TINY, 1)
