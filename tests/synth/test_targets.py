@@ -32,7 +32,7 @@ def test_object_points_follow_opencv_order() -> None:
     # every other row is shifted by one spacing; in-row spacing is twice square_mm
     assert np.allclose(asym[:4, 0], [0, 10, 20, 30]) and np.allclose(asym[4:8, 0], [5, 15, 25, 35])
     with pytest.raises(InputError, match="pattern"):
-        BoardSpec("charuco", 4, 3, 5.0)
+        BoardSpec("ring", 4, 3, 5.0)
     with pytest.raises(InputError, match="cols"):
         BoardSpec("chessboard", 1, 3, 5.0)
 
