@@ -3,8 +3,8 @@
 Noise model of the tolerances: a pixel's difference from the background has std
 σ_d = σ·sqrt(1 + 1/N_bg) ≈ σ (N_bg = 10 background frames). Divided by the fragment contrast C,
 each non-core pixel of the measured region (rim + 2 px ring, ≈ 2 px × 2 × perimeter) adds an
-independent area error of std σ/C, so σ_A ≈ (σ/C)·sqrt(4·perimeter), and the centroid error is
-≈ σ_A / sqrt(A)... in pixels of the order (σ/C)·sqrt(4·perimeter)·r / A.
+independent area error of std σ/C, so σ_A ≈ (σ/C)·sqrt(4·perimeter); those pixels sit ~r from
+the centre, so the centroid error is ≈ σ_A·r / A.
 """
 
 from __future__ import annotations
