@@ -48,3 +48,31 @@ def prefect_server():
 
     with prefect_test_harness(server_startup_timeout=120):
         yield PREFECT_API_URL.value()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Make ``--dist loadgroup`` group again under pytest ≥ 9.
+
+    pytest-xdist (3.8) marks an ``xdist_group`` test by appending ``@<group>`` to
+    ``item._nodeid`` in each worker; pytest 9 keeps the id in ``item._id`` instead, so the
+    suffix is lost and the group's tests spread over all workers (each starting its own
+    Prefect server). This applies the same suffix where pytest 9 reads it; it does nothing
+    when the suffix is already there or outside a loadgroup worker.
+    """
+    if not getattr(config.option, "loadgroup", False):
+        return
+    try:
+        from _pytest.nodeid import coerce_node_id
+    except ImportError:  # pytest < 9: xdist's own suffix works
+        return
+    for item in items:
+        names = sorted(
+            {
+                str(mark.args[0] if mark.args else mark.kwargs.get("name", "default"))
+                for mark in item.iter_markers("xdist_group")
+            }
+        )
+        suffix = "@" + "_".join(names)
+        if names and not item.nodeid.endswith(suffix) and hasattr(item, "_id"):
+            item._id = coerce_node_id(item.nodeid + suffix)

@@ -17,6 +17,9 @@ from pathlib import Path
 
 import pytest
 
+# One worker runs both tests, so the module's server starts once.
+pytestmark = pytest.mark.xdist_group("prefect-deploy")
+
 REPO = Path(__file__).resolve().parents[2]
 PREFECT = Path(sys.executable).with_name("prefect")
 POOLS = {
