@@ -114,12 +114,13 @@ def _true_corner_views(
     return out
 
 
-def _intrinsic_errors(result, camera) -> list[float]:
+def _intrinsic_errors(result, camera, points) -> list[float]:
     est = result.camera
     return [
         100 * max(abs(est.fx / camera.fx - 1), abs(est.fy / camera.fy - 1)),
         max(abs(est.cx - camera.cx), abs(est.cy - camera.cy)),
         residual_distortion_px(est, camera),
+        residual_distortion_px(est, camera, within=np.vstack([p for p in points if p is not None])),
         max(result.std["cx"], result.std["cy"]),
     ]
 
@@ -141,19 +142,20 @@ def synthetic(seeds: int, view_counts: list[int], board: targets.BoardSpec) -> N
                 timings.append((time.perf_counter() - start) / n_views)
                 points = [detect_board(v.image, board) for v in views]
                 result = calibrate_intrinsics(points, board, (camera.width, camera.height))
-                rendered.append(_intrinsic_errors(result, camera))
+                rendered.append(_intrinsic_errors(result, camera, points))
                 corners = _true_corner_views(
                     camera, board, n_views, np.random.default_rng([seed, 2]), 0.1
                 )
                 result = calibrate_intrinsics(corners, board, (camera.width, camera.height))
-                noisy.append(_intrinsic_errors(result, camera))
+                noisy.append(_intrinsic_errors(result, camera, corners))
         for label, rows in (("rendered images", rendered), ("true corners + 0.1 px", noisy)):
             worst = np.max(np.array(rows), axis=0)
             print(f" {n_views} views, {label}, worst of {len(rows)} cameras:")
             _line("focal error (%)", worst[0], 0.1, "%")
             _line("principal point error", worst[1], 0.5, "px")
             _line("residual distortion (max over image)", worst[2], 0.05, "px")
-            _line("largest σ(cx), σ(cy) from the adjustment", worst[3], None, "px")
+            _line("residual distortion (max where the points are)", worst[3], 0.05, "px")
+            _line("largest σ(cx), σ(cy) from the adjustment", worst[4], None, "px")
         print(f"  rendering: {np.mean(timings):.2f} s per 1024² board view")
 
 

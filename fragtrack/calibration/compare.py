@@ -52,7 +52,13 @@ def direction_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
 
 
-def residual_distortion_px(estimated: Camera, true: Camera, step_px: float = 16.0) -> float:
+def residual_distortion_px(
+    estimated: Camera,
+    true: Camera,
+    step_px: float = 16.0,
+    *,
+    within: np.ndarray | None = None,
+) -> float:
     """Largest distortion error left after the linear part of the two models is removed, px.
 
     Every grid pixel ``u`` is undistorted by both cameras into ideal pixels ``p_true(u)`` and
@@ -60,7 +66,9 @@ def residual_distortion_px(estimated: Camera, true: Camera, step_px: float = 16.
     homography where the models differ only by K (focal length, principal point — reported
     separately) or by a small rotation of the camera frame (absorbed by the pose); what a
     best-fitting homography ``H`` cannot explain is the error of the distortion model. The
-    result is ``max_u ‖H p_true(u) − p_est(u)‖`` over a grid spanning the whole image.
+    result is ``max_u ‖H p_true(u) − p_est(u)‖`` over a grid spanning the whole image, or
+    only over the grid pixels inside the convex hull of ``within`` ((M, 2) pixels, e.g. all
+    calibration points: the area where the model was measured rather than extrapolated).
     """
     import cv2
 
@@ -71,4 +79,13 @@ def residual_distortion_px(estimated: Camera, true: Camera, step_px: float = 16.
     p_est = undistort_points(estimated, grid)
     homography, _ = cv2.findHomography(p_true, p_est, 0)
     mapped = cv2.perspectiveTransform(p_true.reshape(-1, 1, 2), homography).reshape(-1, 2)
-    return float(np.max(np.linalg.norm(mapped - p_est, axis=1)))
+    error = np.linalg.norm(mapped - p_est, axis=1)
+    if within is not None:
+        points = np.asarray(within, dtype=np.float32).reshape(-1, 2)
+        points = points[np.all(np.isfinite(points), axis=1)]
+        hull = cv2.convexHull(points)
+        inside = np.array(
+            [cv2.pointPolygonTest(hull, (float(u), float(v)), False) >= 0 for u, v in grid]
+        )
+        error = error[inside]
+    return float(np.max(error))
