@@ -1,11 +1,13 @@
 """One experiment as a Prefect flow: its steps as cached, retried, recorded tasks.
 
 Each step is a plain function (:mod:`tasks.steps` says the contract) submitted with
-:func:`tasks.steps.submit_step`. Today the flow runs the validation step; the science steps
-of ``fragtrack.pipeline`` (segmentation mapped over camera × frame chunk, matching,
-triangulation, tracking, reconstruction mapped over fragments, export, report) are submitted
-after it as they land, each with the output digests of the steps it reads (their
-references' ``outputs``) as its input digests.
+:func:`tasks.steps.submit_step`. Today the flow validates the experiment, then tracks it
+(:mod:`tasks.track`, i.e. ``fragtrack.pipeline.track_experiment``: segmentation, matching,
+triangulation, tracking and smoothing in one task). The steps still to come (segmentation
+mapped over camera × frame chunk, reconstruction mapped over fragments with
+:func:`tasks.steps.map_fragments`, export, report) are submitted after it as they land, each
+with the output digests of the steps it reads (their references' ``outputs``) as its input
+digests.
 """
 
 from __future__ import annotations
@@ -32,14 +34,16 @@ from fragtrack.io.manifest import (
 )
 from fragtrack.io.store import ArtifactStore, check_experiment_id
 from fragtrack.io.yamlfile import read_yaml_mapping
-from tasks.artifacts import publish_experiment
+from tasks.artifacts import artifact_key, publish_experiment
 from tasks.steps import submit_step
+from tasks.track import STAGE as TRACK
+from tasks.track import track_step, tracking_config
 from tasks.validate import STAGE as VALIDATE
 from tasks.validate import validate_experiment
 
 RUN_STAGE = "run"
 """The manifest entry of a whole experiment run (its key covers every step)."""
-STEP_FUNCTIONS: tuple[Any, ...] = (validate_experiment,)
+STEP_FUNCTIONS: tuple[Any, ...] = (validate_experiment, track_step)
 """Every step function the flow runs: their code versions are part of the run's key."""
 
 
@@ -199,6 +203,24 @@ def experiment_flow(
                 orchestration=settings.orchestration,
             )
             references[VALIDATE] = validated.result()
+            tracked = submit_step(
+                track_step,
+                stage=TRACK,
+                store=store,
+                experiment_id=experiment_id,
+                config=tracking_config(settings),
+                input_digests={**digests, **references[VALIDATE]["outputs"]},
+                source=experiment_dir,
+                inputs={
+                    "experiment_dir": experiment_dir,
+                    "experiment_id": experiment_id,
+                    "config": tracking_config(settings),
+                    "chunk_size": settings.orchestration.frame_chunk,
+                    "progress_key": artifact_key("segmentation", experiment_id),
+                },
+                orchestration=settings.orchestration,
+            )
+            references[TRACK] = tracked.result()
             for reference in references.values():
                 run.outputs_from(reference["outputs"])
     finally:

@@ -60,6 +60,19 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
     assert first_a is not None and first_a.status == "completed"
     assert first_a.outputs == {"exp-a/experiment.json": store.digest("exp-a/experiment.json")}
     assert first_a.input_digests["experiment"].startswith("stat:")
+    # the tracking step ran on the validated experiments (noise frames: no fragment, empty
+    # tables with the schema's columns), never on the failed one
+    tracked = read_entry(store, "exp-a", "track")
+    assert tracked is not None and tracked.status == "completed"
+    names = ("detections", "matches", "points", "tracks")
+    assert sorted(tracked.outputs) == sorted(f"exp-a/{name}.parquet" for name in names)
+    summary_key = "exp-a/experiment.json"
+    assert tracked.input_digests[summary_key] == first_a.outputs[summary_key]
+    for name in names:
+        assert len(store.read_table(f"exp-a/{name}.parquet")) == 0
+    assert read_entry(store, "exp-bad", "track") is None
+    segmentation = Artifact.get(key="segmentation-exp-a")
+    assert segmentation is not None and float(segmentation.data) == pytest.approx(100.0)
     failed = read_entry(store, "exp-bad", "validate")
     assert failed is not None and failed.status == "failed"
     assert "cameras/cam1/frames not found" in (failed.error or "")
@@ -101,8 +114,8 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
     again = experiment_flow(
         str(archive / "2026-01" / "exp-a"), store_url, "exp-a", return_state=True
     )
-    steps = task_states([again.state_details.flow_run_id], count=1)
-    assert steps == {"validate-exp-a": "Cached"}
+    steps = task_states([again.state_details.flow_run_id], count=2)
+    assert steps == {"validate-exp-a": "Cached", "track-exp-a": "Cached"}
     assert read_entry(store, "exp-a", "validate") == first_a
 
     # fix the broken experiment, rerun what failed: only exp-bad runs, and now completes
