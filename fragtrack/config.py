@@ -120,8 +120,9 @@ class TrackingConfig:
     """A tentative track is confirmed after this many hits ..."""
     birth_window: int = 5
     """... within this many frames from its first hit (m of n)."""
-    max_coast_frames: int = 5
-    """A confirmed track survives this many consecutive missed frames, then dies."""
+    max_coast_frames: int = 25
+    """A confirmed track survives this many consecutive missed frames, then dies (the
+    ballistic prediction drifts by ~0.01 mm over 25 frames at 12 500 fps)."""
 
 
 @dataclass(frozen=True)

@@ -130,7 +130,7 @@ def test_crossing_fragments_keep_their_ids_even_when_merged():
 def test_clutter_is_not_born_and_a_long_gap_kills_the_track():
     centers, _ = _fragments(2, seed=5)
     present = np.ones(centers.shape[:2], bool)
-    present[150:160, 0] = False  # 10 missing frames > max_coast_frames = 5
+    present[150:160, 0] = False  # 10 missing frames > max_coast_frames = 5 (set below)
     rng = np.random.default_rng(6)
     points, _ = points_of(
         rig(), np.arange(N_FRAMES), centers, noise_px=NOISE_PX, rng=rng, present=present
@@ -143,7 +143,7 @@ def test_clutter_is_not_born_and_a_long_gap_kills_the_track():
     clutter["detection_id_a"] = 99
 
     everything = pd.concat([points, clutter], ignore_index=True).sort_values("frame")
-    tracks = _track(everything)
+    tracks = _track(everything, max_coast_frames=5)
     purity = _purity(tracks)
     assert all(99 not in s for s in purity.values())
     # Fragment 1 one track; fragment 0 two: the one before the gap and a new id after it.
