@@ -1,9 +1,10 @@
 """Prefect overhead: an archive of small experiments in-process, on Prefect, and re-run.
 
-The work per experiment is what exists today: digest the folder, open and check it
-(``open_experiment``), store its description and record the manifest entry. The same step
-function runs in-process (``tasks.steps.execute_step``) and as the archive flow on a local
-Prefect test server; then the unchanged archive runs again (everything cached).
+The work per experiment is what the experiment flow runs today: digest the folder, validate it
+(``open_experiment``, store its description), track it (``fragtrack.pipeline.track_experiment``,
+store the four tables), record the manifest entries. The same step functions run in-process
+(``tasks.steps.execute_step``) and as the archive flow on a local Prefect test server; then
+the unchanged archive runs again (everything cached).
 
 Usage: ``.venv/bin/python -m benchmarks.bench_orchestration [--experiments 26]``
 """
@@ -33,10 +34,12 @@ def main(argv: list[str] | None = None) -> int:
 
     from flows.archive import archive_flow
     from flows.experiment import experiment_id_of
+    from fragtrack.config import PipelineConfig
     from fragtrack.io.archive import discover_experiments
     from fragtrack.io.manifest import digest_path
     from fragtrack.io.store import ArtifactStore
     from tasks.steps import execute_step
+    from tasks.track import track_step, tracking_config
     from tasks.validate import validate_experiment
     from tests.flows.tiny_archive import write_experiment
 
@@ -49,16 +52,33 @@ def main(argv: list[str] | None = None) -> int:
 
         store = ArtifactStore(root / "store-inprocess")
         start = time.perf_counter()
+        config = tracking_config(PipelineConfig())
         for folder in folders:
             experiment_id = experiment_id_of(folder)
-            execute_step(
+            digests = {"experiment": digest_path(folder)}
+            validated = execute_step(
                 validate_experiment,
                 stage="validate",
                 store=store,
                 experiment_id=experiment_id,
-                input_digests={"experiment": digest_path(folder)},
+                input_digests=digests,
                 source=str(folder),
                 inputs={"experiment_dir": str(folder), "experiment_id": experiment_id},
+            )
+            execute_step(
+                track_step,
+                stage="track",
+                store=store,
+                experiment_id=experiment_id,
+                config=config,
+                input_digests={**digests, **validated["outputs"]},
+                source=str(folder),
+                inputs={
+                    "experiment_dir": str(folder),
+                    "experiment_id": experiment_id,
+                    "config": config,
+                    "chunk_size": 100,
+                },
             )
         in_process = time.perf_counter() - start
 
