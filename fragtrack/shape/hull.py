@@ -306,9 +306,12 @@ def screen_frames(
             if contour is None:
                 reasons.append(f"missing:{cid}")
                 continue
-            view, reason = _prepare_view(
-                camera, _as_contour(contour, f"contours[{frame}][{cid}]"), position, config
-            )
+            try:
+                array = _as_contour(contour, f"contours[{frame}][{cid}]")
+            except InputError:
+                reasons.append(f"degenerate:{cid}")
+                continue
+            view, reason = _prepare_view(camera, array, position, config)
             if view is None:
                 reasons.append(reason)
             else:
@@ -548,8 +551,13 @@ def fragment_hull(
     usable, flags = screen_frames(contours_by_frame, cameras, positions_mm, config)
     if not usable:
         reasons = sorted(set(flags.values()))
-        single = all(("missing" in r or r == "single_view") for r in reasons) and reasons
-        status = STATUS_SINGLE_VIEW if single else STATUS_NO_FRAMES
+        parts = {part.split(":")[0] for reason in reasons for part in reason.split(";")}
+        if parts and parts <= {"missing", "single_view"}:
+            status = STATUS_SINGLE_VIEW
+        elif parts and parts <= {"missing", "single_view", "degenerate"}:
+            status = STATUS_DEGENERATE
+        else:
+            status = STATUS_NO_FRAMES
         detail = "; ".join(reasons) if reasons else "no frames given"
         return _failed(status, f"no frame with two usable views ({detail})", config.method, flags)
     frames = _select(sorted(usable), config.max_frames)

@@ -134,6 +134,10 @@ def test_single_view_and_degenerate_get_a_status(rig_cameras):
     result = fragment_hull(far, rig_cameras, {0: centre})
     assert result.status in ("degenerate", "no_frames")
     assert result.reason
+    # malformed contours (NaN, two points) are a status too, never an exception
+    broken = {"cam0": np.full((6, 2), np.nan), "cam1": contours["cam1"][:2]}
+    bad = two_view_hull(broken, rig_cameras, centre)
+    assert bad.status == "degenerate" and "degenerate:cam0" in bad.frame_flags[0]
 
 
 def test_linear_band_matches_offset_contours(rig_cameras):
