@@ -196,3 +196,23 @@ def test_transient_store_errors_are_retried_bad_input_is_not(prefect_server, tmp
     entry = read_entry(ArtifactStore(tmp_path / "store2"), "exp-r", "flaky")
     assert entry is not None and entry.status == "failed"
     assert entry.error.startswith("ArchiveError: experiment.yaml: field 'fps'")
+
+
+def test_archive_on_an_s3_store(prefect_server, s3_endpoint, s3_bucket, tmp_path):
+    """The same archive flow with the store on a real S3 API (moto): results, manifests and a
+    rerun that starts nothing, with the endpoint from storage_options."""
+    root = tmp_path / "archive"
+    write_experiment(root / "exp-s1", "exp-s1")
+    write_experiment(root / "exp-s2", "exp-s2", frames=False)
+    store_url = f"s3://{s3_bucket}/fragtrack"
+    options = {"endpoint_url": s3_endpoint}
+    first = archive_flow(archive_url=str(root), store_url=store_url, storage_options=options)
+    assert (first["completed"], first["failed"]) == (1, 1)
+    store = ArtifactStore(store_url, storage_options=options)
+    assert read_manifest(store, "exp-s1").status == "completed"
+    assert store.read_json("exp-s1/experiment.json")["id"] == "exp-s1"
+    assert len(store.read_table("exp-s1/tracks.parquet")) == 0
+    assert "cameras[1].frames" in read_entry(store, "exp-s2", "validate").error
+    second = archive_flow(archive_url=str(root), store_url=store_url, storage_options=options)
+    cached = {row["experiment_id"]: row["cached"] for row in second["results"]}
+    assert cached == {"exp-s1": True, "exp-s2": False}

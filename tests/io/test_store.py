@@ -5,11 +5,9 @@ manifest writers on several processes."""
 from __future__ import annotations
 
 import hashlib
-import os
 import pickle
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import textwrap
@@ -27,8 +25,6 @@ from fragtrack.io.store import ENDPOINT_ENV, ArtifactNotFoundError, ArtifactStor
 from fragtrack.io.tables import read_table, write_table
 from fragtrack.schema import GT_FRAGMENTS, conform
 
-S3_CREDENTIALS = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing"}
-
 
 def _fragments() -> pd.DataFrame:
     return pd.DataFrame(
@@ -45,57 +41,6 @@ def _fragments() -> pd.DataFrame:
             "mesh_file": ["meshes/1.glb", "meshes/2.glb", "meshes/3.glb"],
         }
     )
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-@pytest.fixture(scope="module")
-def s3_endpoint():
-    """A moto S3 server on 127.0.0.1 (the dev extra ``moto[server]``); skips without moto."""
-    pytest.importorskip("moto.server", reason="moto[server] (dev extra) is not installed")
-    port = _free_port()
-    env = {**os.environ, **S3_CREDENTIALS}
-    process = subprocess.Popen(
-        [sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p", str(port)],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    endpoint = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                with socket.create_connection(("127.0.0.1", port), timeout=0.5):
-                    break
-            except OSError:
-                if process.poll() is not None or time.monotonic() > deadline:
-                    pytest.fail(f"moto server did not start on port {port}")
-                time.sleep(0.1)
-        yield endpoint
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
-@pytest.fixture
-def s3_bucket(s3_endpoint, monkeypatch):
-    for name, value in S3_CREDENTIALS.items():
-        monkeypatch.setenv(name, value)
-    import s3fs
-
-    bucket = f"fragtrack-{uuid.uuid4().hex[:8]}"
-    fs = s3fs.S3FileSystem(endpoint_url=s3_endpoint, skip_instance_cache=True)
-    fs.mkdir(bucket)
-    return bucket
 
 
 @pytest.fixture(params=["local", "file-url", "memory", "s3"])
