@@ -4,8 +4,12 @@
 #   prefect work-pool create fragtrack-docker --type docker          # needs prefect-docker
 #   prefect work-pool create fragtrack-kubernetes --type kubernetes  # needs prefect-kubernetes
 #   FRAGTRACK_ARCHIVE=/data/archive FRAGTRACK_STORE=s3://results/fragtrack \
+#   FRAGTRACK_PROJECT_DIR=$PWD FRAGTRACK_S3_ENDPOINT=http://minio:9000 \
 #     prefect --no-prompt deploy --all --prefect-file deploy.yaml
 #   prefect worker start --pool fragtrack-process
+#
+# The four FRAGTRACK_* variables are read at deploy time (set all four; the endpoint may be
+# an empty string for AWS itself) and become parameters, pull steps and job variables.
 #
 # Which pool runs what (docker/README.md): fragtrack-process runs the flows in this checkout
 # on one machine; fragtrack-docker runs them in the CPU worker image; fragtrack-kubernetes in
