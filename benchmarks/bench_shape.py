@@ -135,7 +135,7 @@ def off_axis(count: int = 12) -> None:
     shapes = [(random_shape(rng, (500.0, 3000.0)), random_rotation(rng)) for _ in range(count)]
     for angle in (0.0, 10.0, 20.0):
         centre = np.array([300.0 * np.tan(np.radians(angle)), 0.0, 300.0])
-        diffs, cone_err, prism_err = [], [], []
+        diffs, cone_err, prism_err, overlap = [], [], [], []
         for shape, rotation in shapes:
             contours = _contours(cameras, shape.mesh, {0: centre}, rotation)
             cones = fragment_hull(contours, cameras, {0: centre}, ShapeConfig(method="cones"))
@@ -143,12 +143,13 @@ def off_axis(count: int = 12) -> None:
             diffs.append((prism.volume_bound_mm3 / cones.volume_bound_mm3 - 1) * 100)
             cone_err.append((cones.volume_bound_mm3 / shape.volume_mm3 - 1) * 100)
             prism_err.append((prism.volume_bound_mm3 / shape.volume_mm3 - 1) * 100)
+            overlap.append(volume_iou(cones.mesh, prism.mesh))
             assert shape.volume_mm3 <= cones.volume_band_hi_mm3
         print(
             f"off-axis {angle:4.1f}°: parallel − cones volume {np.mean(diffs):+.2f} % mean "
             f"({np.min(diffs):+.2f}…{np.max(diffs):+.2f}); bound error cones "
             f"{np.median(cone_err):+.1f} %, parallel {np.median(prism_err):+.1f} %"
-            f" (median of {count})"
+            f" (median of {count}); IoU(cones, parallel) {np.median(overlap):.3f}"
         )
 
 
@@ -183,12 +184,20 @@ def timing(count: int = 6) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fragments", type=int, default=60)
+    parser.add_argument(
+        "--only", default="box,off_axis,timing,validation", help="comma-separated parts"
+    )
     args = parser.parse_args(argv)
+    parts = set(args.only.split(","))
     start = time.perf_counter()
-    box_case()
-    off_axis()
-    timing()
-    validation(args.fragments)
+    if "box" in parts:
+        box_case()
+    if "off_axis" in parts:
+        off_axis()
+    if "timing" in parts:
+        timing()
+    if "validation" in parts:
+        validation(args.fragments)
     print(f"total {time.perf_counter() - start:.0f} s")
     return 0
 

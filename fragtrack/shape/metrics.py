@@ -19,8 +19,8 @@ def _solid(mesh: trimesh.Trimesh, name: str) -> manifold3d.Manifold:
         raise InputError("is not a closed trimesh", field=name, expected="a watertight mesh")
     solid = manifold3d.Manifold(
         manifold3d.Mesh64(
-            np.ascontiguousarray(mesh.vertices, dtype=np.float64),
-            np.ascontiguousarray(mesh.faces, dtype=np.uint64),
+            np.array(mesh.vertices, dtype=np.float64, order="C"),
+            np.array(mesh.faces, dtype=np.uint64, order="C"),
         )
     )
     if solid.is_empty():

@@ -6,7 +6,9 @@ and shape descriptors.
 - **Estimate**: ``ρ₅₀ · V_hull`` with ``ρ`` the shape prior's median of ``V_true / V_hull``
   for the hull's features (:mod:`fragtrack.shape.prior`). The 90 % interval is
   ``[ρ₅ · V_lo, min(ρ₉₅ · V_hi, V_hi)]``: the prior's 5 %/95 % quantiles applied to the ends
-  of the pixel band, and never above the bound.
+  of the pixel band, and never above the bound. Where a feature lies outside the prior's
+  calibration range (e.g. an aligned box, whose silhouettes are both rectangles) the prior is
+  extrapolating: the estimate is kept but the interval reaches up to the bound ``V_hi``.
 - **Mass** = density × volume (g/cm³ × mm³ / 1000 = g), for the estimate and both ends.
 - **Descriptors** of the hull mesh: surface area, principal dimensions (extents along the
   principal axes of inertia, longest first), sphericity ``π^(1/3) (6V)^(2/3) / A``; the
@@ -101,7 +103,9 @@ def estimate_volume(hull: HullResult, prior: ShapePrior | None = None) -> Volume
         volume_bound_hi_mm3=hull.volume_band_hi_mm3,
         volume_mm3=median * bound,
         volume_lo_mm3=low * hull.volume_band_lo_mm3,
-        volume_hi_mm3=min(high * hull.volume_band_hi_mm3, hull.volume_band_hi_mm3),
+        volume_hi_mm3=hull.volume_band_hi_mm3
+        if extrapolated
+        else min(high * hull.volume_band_hi_mm3, hull.volume_band_hi_mm3),
         ratio_lo=low,
         ratio_median=median,
         ratio_hi=high,

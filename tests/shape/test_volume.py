@@ -86,3 +86,14 @@ def test_no_hull_gives_status_and_nan_not_an_exception():
     row = fragment_properties(None, 2.6, estimate)
     assert row["status"] == "single_view" and row["error"] == "one camera only"
     assert np.isnan(row["mass_g"]) and np.isnan(row["length_mm"])
+
+
+def test_extrapolation_widens_the_interval_to_the_bound():
+    # an aligned box's silhouettes are both rectangles: features beyond the calibration range
+    box = trimesh.creation.box((10.0, 8.0, 6.0))
+    hull = _hull(box)
+    outside = HullResult(**{**hull.__dict__, "features": {"a": 7.0}})
+    estimate = estimate_volume(outside, _prior())
+    assert estimate.extrapolated
+    assert estimate.volume_hi_mm3 == pytest.approx(hull.volume_band_hi_mm3)
+    assert estimate.volume_lo_mm3 < estimate.volume_mm3 < estimate.volume_hi_mm3
