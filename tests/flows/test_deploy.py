@@ -219,13 +219,25 @@ async def _run_and_wait(api: str, parameters: dict, timeout_s: float) -> dict:
 
 
 def test_process_worker_runs_the_archive_deployment(deployed, tmp_path):
-    """A real ``prefect worker start`` picks up a run of the deployment and completes it."""
+    """A real ``prefect worker start`` picks up a run of the deployment and completes it, on
+    a synthetic two-experiment archive (each with two fragments) plus a broken experiment."""
+    from fragtrack.config import SynthConfig
+    from fragtrack.synth.archive import synthesize_archive
     from tests.flows.tiny_archive import write_experiment
 
     api, env, _ = deployed
     archive = tmp_path / "archive"
-    write_experiment(archive / "exp-1", "exp-1")
-    write_experiment(archive / "exp-2", "exp-2", frames=False)  # fails validation
+    synthetic = SynthConfig(
+        experiments=2,
+        fragments=2,
+        frames=12,
+        size_px=256,
+        board_views=1,
+        sphere_views=1,
+        background_frames=3,
+    )
+    synthesize_archive(archive, synthetic)
+    write_experiment(archive / "exp-broken", "exp-broken", frames=False)  # fails validation
     store = tmp_path / "store"
     worker_env = {
         **env,
@@ -259,13 +271,19 @@ def test_process_worker_runs_the_archive_deployment(deployed, tmp_path):
     assert run.state.is_completed(), (tmp_path / "worker.log").read_text()[-4000:]
     from fragtrack.io.manifest import read_manifest
     from fragtrack.io.store import ArtifactStore
+    from fragtrack.io.tables import read_table
 
     results = ArtifactStore(store)
-    assert read_manifest(results, "exp-1").status == "completed"
-    assert results.read_json("exp-1/experiment.json")["id"] == "exp-1"
-    failed = read_manifest(results, "exp-2")
+    for experiment_id in ("exp-000", "exp-001"):
+        assert read_manifest(results, experiment_id).status == "completed"
+        assert results.read_json(f"{experiment_id}/experiment.json")["id"] == experiment_id
+        truth = read_table(archive / experiment_id / "ground_truth" / "fragments.parquet")
+        tracks = results.read_table(f"{experiment_id}/tracks.parquet")
+        # each true fragment is one track (2 fragments crossing a 256 px view in 12 frames)
+        assert tracks["track_id"].nunique() == len(truth) == 2
+    failed = read_manifest(results, "exp-broken")
     assert failed.status == "failed"
     assert "cameras[1].frames" in failed.entry("validate").error
-    assert {"archive-experiments", "experiment-exp-1", "experiment-exp-2"} <= set(
+    assert {"archive-experiments", "experiment-exp-000", "segmentation-exp-001"} <= set(
         found["artifacts"]
     )
