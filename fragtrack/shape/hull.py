@@ -42,7 +42,7 @@ import manifold3d
 import numpy as np
 import trimesh
 
-from fragtrack.camera import pixels_to_normalized, rig_to_camera
+from fragtrack.camera import distort_normalized, pixels_to_normalized, rig_to_camera
 from fragtrack.config import ShapeConfig
 from fragtrack.errors import InputError
 from fragtrack.records import Camera
@@ -268,9 +268,20 @@ def _prepare_view(
     depth = float(point_cam[2])
     if depth <= 0:
         return None, f"behind_camera:{cid}"
-    xy = pixels_to_normalized(camera, contour)
-    radius = float(np.max(np.linalg.norm(xy - point_cam[:2] / depth, axis=1))) * depth
-    area = abs(signed_area(xy)) * depth * depth
+    # Screening works in pixels (undistorting every contour of a long track costs more than
+    # the hull): the lens's local scale at the tracked point, |det| of the distortion's
+    # Jacobian there (finite differences), turns pixel areas into normalized ones; the radius
+    # gets a 10 % allowance for the scale's variation over the silhouette (the cones' depth
+    # limits are checked after the intersection anyway).
+    xy = point_cam[:2] / depth
+    step = 1e-6
+    probes = distort_normalized(xy + np.array([[0.0, 0.0], [step, 0.0], [0.0, step]]), camera.dist)
+    jacobian = np.column_stack([probes[1] - probes[0], probes[2] - probes[0]]) / step
+    local_scale = abs(float(np.linalg.det(jacobian)))
+    uv = np.array([camera.fx * probes[0, 0] + camera.cx, camera.fy * probes[0, 1] + camera.cy])
+    pixel_radius = float(np.max(np.linalg.norm(contour - uv, axis=1)))
+    radius = 1.1 * pixel_radius / min(camera.fx, camera.fy) / np.sqrt(local_scale) * depth
+    area = abs(signed_area(contour)) / (camera.fx * camera.fy * local_scale) * depth * depth
     oriented = contour if signed_area(contour) > 0 else contour[::-1]
     return View(camera, np.ascontiguousarray(oriented), depth, radius, area), ""
 
