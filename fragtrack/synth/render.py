@@ -1,15 +1,17 @@
 """Ray-cast rendering of fragments into one camera's image, with exact instance masks.
 
-For each fragment the rays of the pixels inside its projected screen box are cast against its
-mesh with Embree (``embreex``), in the fragment's object frame (so that one BVH per fragment
-serves every frame and pose). Rays follow the camera's lens distortion: they are the
-:func:`fragtrack.camera.pixels_to_normalized` directions of the pixels. The nearest hit over
-all fragments gives the instance id (the mask, at pixel centres) and the shading (Lambert, with
-the fragment's solid texture). Pixels on a silhouette or instance edge (whose 3×3 neighbourhood
-is not one instance) are supersampled on an ``s × s`` grid, so that the rendered grey values
-carry the sub-pixel silhouette (coverage) honestly. Behind the fragments is the camera's lit
-backdrop; in the ``shadow`` scenario backdrop pixels whose ray to a light is blocked by a
-fragment lose that light.
+For each fragment the rays of the pixels inside its projected convex hull (grown by 2 px, within
+its screen box) are cast against its mesh with Embree (``embreex``), in the fragment's object
+frame (so that one BVH per fragment serves every frame and pose). Rays follow the camera's lens
+distortion: they are the :func:`fragtrack.camera.pixels_to_normalized` directions of the
+pixels. The nearest hit over all fragments gives the instance id (the mask, at pixel centres)
+and the shading (Lambert, with the fragment's solid texture). Pixels on a silhouette or
+instance edge (whose 3×3 neighbourhood is not one instance) are supersampled on an ``s × s``
+grid, so that the rendered grey values carry the sub-pixel silhouette (coverage) honestly.
+Behind the fragments is the camera's lit backdrop; in the ``shadow`` scenario backdrop pixels
+whose ray to a light is blocked by a fragment lose that light. Not modelled: shadows cast by
+one fragment on another (each fragment is shaded as if alone), self-shadowing of concave rocks
+beyond the Lambert term, and motion blur (the recorded exposure of 2 µs makes it < 0.25 px).
 """
 
 from __future__ import annotations
