@@ -21,6 +21,9 @@ COMMAND_MODULES = (
     "fragtrack.commands.synth",
     "fragtrack.commands.demo",
     "fragtrack.commands.calibrate",
+    "fragtrack.commands.run",
+    "fragtrack.commands.rerun",
+    "fragtrack.commands.evaluate",
 )
 
 EXIT_INPUT_ERROR = 2

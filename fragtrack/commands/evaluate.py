@@ -1,0 +1,152 @@
+"""``fragtrack evaluate --store DIR --truth ARCHIVE``: a run's results against ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from fragtrack.errors import ArchiveError, StoreError
+from fragtrack.evaluate import (
+    DetectionCounts,
+    detection_counts,
+    evaluate_tracking,
+    mot_summary,
+    summarize_fragments,
+)
+from fragtrack.io.archive import discover_experiments, open_experiment
+from fragtrack.io.ground_truth import read_ground_truth
+from fragtrack.io.store import ArtifactStore
+from fragtrack.schema import DETECTIONS, TRACKS
+
+NAME = "evaluate"
+HELP = "compare the results in a store with the ground truth of a synthetic archive"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--store", required=True, help="artifact store of the run (folder or URL)")
+    parser.add_argument("--truth", required=True, help="the synthetic archive the run read")
+    parser.add_argument("--min-area-px", type=float, default=20.0, help="smallest counted area")
+    parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _detection_block(counts: list[DetectionCounts]) -> dict[str, Any]:
+    tp = sum(c.true_positives for c in counts)
+    detections = sum(c.detections for c in counts)
+    truths = sum(c.truths for c in counts)
+    return {
+        "precision": tp / detections if detections else math.nan,
+        "recall": tp / truths if truths else math.nan,
+        "per_camera": {c.camera_id: {"precision": c.precision, "recall": c.recall} for c in counts},
+    }
+
+
+def _tracking_block(mot: pd.Series, fragments: pd.DataFrame) -> dict[str, Any]:
+    block = {
+        "mota": float(mot["mota"]),
+        "idf1": float(mot["idf1"]),
+        "id_switches": int(mot["num_switches"]),
+    }
+    block.update(summarize_fragments(fragments))
+    return block
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {key: _clean(item) for key, item in value.items()}
+    if isinstance(value, float | np.floating):
+        return None if not np.isfinite(value) else float(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def evaluate_archive(
+    store: ArtifactStore, truth_archive: str, *, min_area_px: float = 20.0
+) -> dict[str, Any]:
+    """Per experiment and overall figures (the keys of ``fragtrack evaluate --json``)."""
+    experiments: dict[str, Any] = {}
+    all_counts: list[DetectionCounts] = []
+    accumulators, names, all_fragments = [], [], []
+    for folder in discover_experiments(truth_archive):
+        experiment = open_experiment(folder, require_calibration=False)
+        keys = store.experiment(experiment.experiment_id)
+        try:
+            detections = store.read_table(keys.detections, DETECTIONS)
+            tracks = store.read_table(keys.tracks, TRACKS)
+        except StoreError as exc:
+            experiments[experiment.experiment_id] = {"error": str(exc)}
+            continue
+        truth = read_ground_truth(folder)
+        counts = detection_counts(detections, truth.projections, min_area_px=min_area_px)
+        tracking = evaluate_tracking(
+            tracks,
+            truth.poses,
+            truth.projections,
+            truth.fragments,
+            experiment.gravity_rig_mm_s2,
+            min_area_px=min_area_px,
+        )
+        all_counts += counts
+        accumulators.append(tracking.accumulator)
+        names.append(experiment.experiment_id)
+        all_fragments.append(tracking.fragments)
+        experiments[experiment.experiment_id] = {
+            "detection": _detection_block(counts),
+            "tracking_fragments": tracking.fragments.to_dict("records"),
+        }
+    if not names:
+        raise ArchiveError(
+            "no experiment of the archive has results in the store",
+            path=truth_archive,
+            expected=f"tables under {store.url}",
+        )
+    mot = mot_summary(accumulators, names)
+    for name, fragments in zip(names, all_fragments, strict=True):
+        experiments[name]["tracking"] = _tracking_block(mot.loc[name], fragments)
+    pooled = pd.concat(all_fragments, ignore_index=True)
+    overall = {
+        "experiments": len(names),
+        "detection": _detection_block(all_counts),
+        "tracking": _tracking_block(mot.loc["OVERALL"], pooled),
+    }
+    return _clean({"overall": overall, "experiments": experiments})
+
+
+def _print_table(result: dict[str, Any]) -> None:
+    rows = [("overall", result["overall"])] + [
+        (name, block) for name, block in result["experiments"].items() if "tracking" in block
+    ]
+    header = (
+        f"{'experiment':<12} {'prec':>6} {'recall':>6} {'MOTA':>6} {'IDF1':>6} {'IDsw':>4} "
+        f"{'RMSE mm':>8} {'jitter mm':>9} {'offset %':>8} {'v err %':>7} {'g err %':>7}"
+    )
+    print(header)
+    for name, block in rows:
+        d, t = block["detection"], block["tracking"]
+
+        def f(value: Any, digits: int = 3) -> str:
+            return "-" if value is None else f"{value:.{digits}f}"
+
+        print(
+            f"{name:<12} {f(d['precision']):>6} {f(d['recall']):>6} {f(t['mota']):>6} "
+            f"{f(t['idf1']):>6} {t['id_switches']:>4} {f(t['position_rmse_mm']):>8} "
+            f"{f(t['position_jitter_mm'], 4):>9} {f(t['centroid_offset_pct'], 2):>8} "
+            f"{f(t['velocity_error_pct'], 2):>7} {f(t['gravity_error_pct'], 2):>7}"
+        )
+    for name, block in result["experiments"].items():
+        if "error" in block:
+            print(f"{name}: {block['error']}")
+
+
+def run(args: argparse.Namespace) -> int:
+    result = evaluate_archive(ArtifactStore(args.store), args.truth, min_area_px=args.min_area_px)
+    if args.json:
+        print(json.dumps(result, indent=2))
+    else:
+        _print_table(result)
+    return 0
