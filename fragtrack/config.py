@@ -281,9 +281,7 @@ def load_config(path: str | os.PathLike[str]) -> PipelineConfig:
     """Read a :class:`PipelineConfig` from a YAML file (absent keys keep their defaults)."""
     from fragtrack.io.yamlfile import read_yaml_mapping
 
-    return config_from_dict(
-        PipelineConfig, read_yaml_mapping(path, ConfigError), source=str(path)
-    )
+    return config_from_dict(PipelineConfig, read_yaml_mapping(path, ConfigError), source=str(path))
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:

@@ -78,9 +78,10 @@ class Camera:
             object.__setattr__(self, name, float(getattr(self, name)))
         object.__setattr__(self, "dist", _frozen_array(self.dist, (5,), "dist"))
         rotation = _frozen_array(self.rotation_cam_from_rig, (3, 3), "rotation_cam_from_rig")
-        if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6) or np.linalg.det(
-            rotation
-        ) < 0:
+        if (
+            not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-6)
+            or np.linalg.det(rotation) < 0
+        ):
             raise InputError(
                 "is not a rotation", field="rotation_cam_from_rig", expected="R @ R.T = I, det 1"
             )

@@ -323,4 +323,7 @@ def register(schema: TableSchema) -> TableSchema:
 
 
 def is_integer_dtype(dtype: str) -> bool:
-    return np.issubdtype(np.dtype(dtype), np.integer) if dtype not in ("string", "object") else False
+    """True for the integer dtypes of a schema (``int64``, …)."""
+    if dtype in ("string", "object"):
+        return False
+    return bool(np.issubdtype(np.dtype(dtype), np.integer))

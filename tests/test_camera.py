@@ -71,9 +71,7 @@ def test_camera_pose_conventions():
     assert np.allclose(camera.cam_from_rig @ camera.rig_from_cam, np.eye(4), atol=1e-12)
     # The optical axis points from the centre towards the scene at the rig origin's depth.
     towards_scene = np.array([0.0, 0.0, 300.0]) - camera.center_rig_mm
-    assert np.dot(camera.viewing_direction_rig, towards_scene) > 0.9 * np.linalg.norm(
-        towards_scene
-    )
+    assert np.dot(camera.viewing_direction_rig, towards_scene) > 0.9 * np.linalg.norm(towards_scene)
 
 
 def test_relative_pose_and_epipolar_constraint_are_directional():

@@ -32,8 +32,8 @@ from fragtrack.io.experiment import (
     TargetsSpec,
 )
 from fragtrack.io.experiment_spec import (
-    EXPERIMENT_FILE,
     DEFAULT_GRAVITY_RIG_MM_S2,
+    EXPERIMENT_FILE,
     EXPERIMENT_SCHEMA_VERSION,
     check_experiment_mapping,
     check_gravity,

@@ -42,9 +42,7 @@ def camera_to_dict(camera: Camera) -> dict[str, Any]:
     entry: dict[str, Any] = {"id": camera.camera_id, "width": camera.width, "height": camera.height}
     if camera.pixel_size_mm is not None:
         entry["pixel_size_mm"] = float(camera.pixel_size_mm)
-    entry.update(
-        fx=float(camera.fx), fy=float(camera.fy), cx=float(camera.cx), cy=float(camera.cy)
-    )
+    entry.update(fx=float(camera.fx), fy=float(camera.fy), cx=float(camera.cx), cy=float(camera.cy))
     entry["dist"] = {key: float(value) for key, value in zip(DIST_KEYS, camera.dist, strict=True)}
     entry["cam_from_rig"] = {
         "R": [[float(v) for v in row] for row in camera.rotation_cam_from_rig],

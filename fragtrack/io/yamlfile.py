@@ -28,9 +28,7 @@ def read_yaml_mapping(
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise error(f"is not valid YAML: {exc}", path=path) from exc
     if not isinstance(data, dict):
-        raise error(
-            f"top level is {type(data).__name__}", path=path, expected="a mapping of keys"
-        )
+        raise error(f"top level is {type(data).__name__}", path=path, expected="a mapping of keys")
     return data
 
 

@@ -63,13 +63,13 @@ def test_write_is_atomic_on_failure(tmp_path):
     path = write_rig(tmp_path / "rig.yaml", asymmetric_rig())
     before = path.read_text()
 
-    class Boom(Exception):
+    class BoomError(Exception):
         pass
 
     from fragtrack.io.atomic import atomic_path
 
-    with pytest.raises(Boom), atomic_path(path) as tmp:
+    with pytest.raises(BoomError), atomic_path(path) as tmp:
         tmp.write_text("half a file")
-        raise Boom
+        raise BoomError
     assert path.read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rig.yaml"]

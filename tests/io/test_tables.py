@@ -54,5 +54,5 @@ def test_empty_table_has_the_columns(tmp_path):
 def test_unreadable_parquet(tmp_path):
     path = tmp_path / "broken.parquet"
     path.write_bytes(b"not parquet")
-    with pytest.raises(SchemaError, match="broken.parquet"):
+    with pytest.raises(SchemaError, match=r"broken\.parquet"):
         read_table(path, GT_FRAGMENTS)
