@@ -521,6 +521,29 @@ def _failed(
     return HullResult(status, reason, method, None, nan, nan, nan, None, frames, flags, (), {})
 
 
+def _check_config(config: ShapeConfig) -> None:
+    if config.method not in METHODS:
+        raise InputError(
+            f"is {config.method!r}", field="shape.method", expected=f"one of {list(METHODS)}"
+        )
+    if config.band not in ("linear", "exact"):
+        raise InputError(f"is {config.band!r}", field="shape.band", expected="linear or exact")
+    checks = {
+        "pixel_band_px": config.pixel_band_px >= 0,
+        "depth_margin": config.depth_margin > 0,
+        "max_frames": config.max_frames >= 1,
+        "area_tolerance": config.area_tolerance > 0,
+        "border_margin_px": config.border_margin_px >= 0,
+        "min_area_px": config.min_area_px > 0,
+        "simplify_px": config.simplify_px >= 0,
+    }
+    for name, ok in checks.items():
+        if not ok:
+            raise InputError(
+                f"is {getattr(config, name)}", field=f"shape.{name}", expected="a positive value"
+            )
+
+
 def fragment_hull(
     contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
     cameras: Mapping[str, Camera],
@@ -549,10 +572,7 @@ def fragment_hull(
         not make a hull (one view only, degenerate or non-overlapping contours).
     """
     config = config or ShapeConfig()
-    if config.method not in METHODS:
-        raise InputError(
-            f"is {config.method!r}", field="method", expected=f"one of {list(METHODS)}"
-        )
+    _check_config(config)
     if len(cameras) < 2:
         flags = dict.fromkeys(sorted(contours_by_frame), "single_view")
         return _failed(STATUS_SINGLE_VIEW, "fewer than two cameras", config.method, flags)

@@ -7,6 +7,7 @@ import pytest
 import trimesh
 
 from fragtrack.config import ShapeConfig
+from fragtrack.errors import InputError
 from fragtrack.shape.hull import fragment_hull, two_view_hull
 from fragtrack.synth.rig import make_rig, working_point
 from fragtrack.synth.shapes import random_rotation, rock, sphere, voronoi_cell
@@ -152,3 +153,10 @@ def test_linear_band_matches_offset_contours(rig_cameras):
     # distortion's local scale (ignored by the linear rate) up to ~2 %
     assert linear.volume_band_hi_mm3 == pytest.approx(exact.volume_band_hi_mm3, abs=0.05 * width)
     assert linear.volume_band_lo_mm3 == pytest.approx(exact.volume_band_lo_mm3, abs=0.05 * width)
+
+
+def test_bad_settings_name_the_setting(rig_cameras):
+    with pytest.raises(InputError, match=r"shape\.max_frames"):
+        fragment_hull({}, rig_cameras, {}, ShapeConfig(max_frames=0))
+    with pytest.raises(InputError, match=r"shape\.method"):
+        fragment_hull({}, rig_cameras, {}, ShapeConfig(method="voxels"))  # type: ignore[arg-type]
