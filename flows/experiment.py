@@ -35,7 +35,10 @@ from fragtrack.io.manifest import (
 from fragtrack.io.store import ArtifactStore, check_experiment_id
 from fragtrack.io.yamlfile import read_yaml_mapping
 from tasks.artifacts import artifact_key, publish_experiment
-from tasks.steps import submit_step
+from tasks.shape import EXPORT_STAGE as EXPORT
+from tasks.shape import STAGE as SHAPE
+from tasks.shape import export_step, shape_config, shape_fragment_step, track_ids
+from tasks.steps import gather_fragments, map_fragments, submit_step
 from tasks.track import STAGE as TRACK
 from tasks.track import track_step, tracking_config
 from tasks.validate import STAGE as VALIDATE
@@ -43,7 +46,12 @@ from tasks.validate import validate_experiment
 
 RUN_STAGE = "run"
 """The manifest entry of a whole experiment run (its key covers every step)."""
-STEP_FUNCTIONS: tuple[Any, ...] = (validate_experiment, track_step)
+STEP_FUNCTIONS: tuple[Any, ...] = (
+    validate_experiment,
+    track_step,
+    shape_fragment_step,
+    export_step,
+)
 """Every step function the flow runs: their code versions are part of the run's key."""
 
 
@@ -144,6 +152,34 @@ def run_experiment_flow(
     )
 
 
+def _shape_fragments(
+    store: ArtifactStore,
+    experiment_dir: str,
+    experiment_id: str,
+    settings: PipelineConfig,
+    tracking_outputs: dict[str, str],
+) -> tuple[dict[int, dict[str, Any]], dict[int, str]]:
+    """One shape task per fragment; returns the completed references and the failures."""
+    config = shape_config(settings)
+    futures = map_fragments(
+        shape_fragment_step,
+        stage=SHAPE,
+        store=store,
+        experiment_id=experiment_id,
+        fragment_ids=track_ids(store, experiment_id),
+        config=config,
+        input_digests=tracking_outputs,
+        inputs=lambda _fragment_id: {
+            "experiment_dir": experiment_dir,
+            "experiment_id": experiment_id,
+            "config": config,
+        },
+        source=experiment_dir,
+        orchestration=settings.orchestration,
+    )
+    return gather_fragments(futures)
+
+
 @flow(name="fragtrack-experiment", flow_run_name="experiment-{experiment_id}")
 def experiment_flow(
     experiment_dir: str,
@@ -221,7 +257,39 @@ def experiment_flow(
                 orchestration=settings.orchestration,
             )
             references[TRACK] = tracked.result()
-            for reference in references.values():
+            references[SHAPE], failed = _shape_fragments(
+                store, experiment_dir, experiment_id, settings, references[TRACK]["outputs"]
+            )
+            row_keys = sorted(
+                key
+                for reference in references[SHAPE].values()
+                for key in reference["outputs"]
+                if "/fragment_rows/" in key
+            )
+            shape_digests = {
+                key: digest
+                for reference in references[SHAPE].values()
+                for key, digest in reference["outputs"].items()
+            }
+            shape_digests.update({f"failed:{tid}": error for tid, error in failed.items()})
+            exported = submit_step(
+                export_step,
+                stage=EXPORT,
+                store=store,
+                experiment_id=experiment_id,
+                input_digests=shape_digests,
+                source=experiment_dir,
+                inputs={
+                    "experiment_dir": experiment_dir,
+                    "experiment_id": experiment_id,
+                    "row_keys": row_keys,
+                    "failed": {str(tid): error for tid, error in failed.items()},
+                    "method": settings.shape.method,
+                },
+                orchestration=settings.orchestration,
+            )
+            references[EXPORT] = exported.result()
+            for reference in (references[VALIDATE], references[TRACK], references[EXPORT]):
                 run.outputs_from(reference["outputs"])
     finally:
         manifest = write_manifest_snapshot(store, experiment_id)

@@ -306,3 +306,60 @@ def summarize_fragments(per_fragment: pd.DataFrame) -> dict[str, float]:
         if done["gravity_error_pct"].notna().any()
         else float("nan"),
     }
+
+
+def shape_pairs(
+    fragments: pd.DataFrame, gt_fragments: pd.DataFrame, owner: dict[int, int]
+) -> pd.DataFrame:
+    """The run's fragment rows next to the true fragment each track carries.
+
+    ``owner`` maps a true fragment id to its main track (:class:`TrackingEvaluation`); the
+    result has the FRAGMENTS columns plus ``fragment_id`` and ``true_volume_mm3``.
+    """
+    by_track = {track: fragment for fragment, track in owner.items()}
+    rows = fragments[fragments["track_id"].isin(list(by_track))].copy()
+    rows["fragment_id"] = [by_track[int(t)] for t in rows["track_id"]]
+    truth = gt_fragments.set_index("fragment_id")["volume_mm3"]
+    rows["true_volume_mm3"] = [float(truth.loc[f]) for f in rows["fragment_id"]]
+    return rows.reset_index(drop=True)
+
+
+def quaternion_to_rotation(qw: float, qx: float, qy: float, qz: float) -> np.ndarray:
+    """(3, 3) rotation of a unit quaternion (w, x, y, z)."""
+    q = np.array([qw, qx, qy, qz], dtype=np.float64)
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def mesh_agreement(
+    hull_mesh: object,
+    hull_origin_rig_mm: np.ndarray,
+    true_mesh: object,
+    rig_from_object: np.ndarray,
+) -> tuple[float, float]:
+    """Voxel-free volume IoU and Chamfer distance (mm) of a hull and the true mesh, in the rig.
+
+    Parameters
+    ----------
+    hull_mesh : trimesh.Trimesh
+        The hull in its object frame (mm): ``x_rig = x + hull_origin_rig_mm``.
+    hull_origin_rig_mm : (3,) ndarray
+        The track position of the hull's reference frame.
+    true_mesh : trimesh.Trimesh
+        The true mesh in its object frame (mm).
+    rig_from_object : (4, 4) ndarray
+        The true pose at the reference frame.
+    """
+    from fragtrack.shape.metrics import chamfer_distance, volume_iou
+
+    hull = hull_mesh.copy()  # type: ignore[attr-defined]
+    hull.apply_translation(np.asarray(hull_origin_rig_mm, dtype=np.float64))
+    truth = true_mesh.copy()  # type: ignore[attr-defined]
+    truth.apply_transform(np.asarray(rig_from_object, dtype=np.float64))
+    return volume_iou(hull, truth), chamfer_distance(hull, truth, samples=2000)

@@ -9,19 +9,25 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import trimesh
 
 from fragtrack.errors import ArchiveError, StoreError
 from fragtrack.evaluate import (
     DetectionCounts,
     detection_counts,
     evaluate_tracking,
+    mesh_agreement,
     mot_summary,
+    quaternion_to_rotation,
+    shape_pairs,
     summarize_fragments,
 )
 from fragtrack.io.archive import discover_experiments, open_experiment
-from fragtrack.io.ground_truth import read_ground_truth
+from fragtrack.io.ground_truth import GroundTruth, read_ground_truth
+from fragtrack.io.meshes import mesh_from_glb
 from fragtrack.io.store import ArtifactStore
-from fragtrack.schema import DETECTIONS, TRACKS
+from fragtrack.schema import DETECTIONS, FRAGMENTS, TRACKS
+from fragtrack.shape.metrics import volume_scores
 
 NAME = "evaluate"
 HELP = "compare the results in a store with the ground truth of a synthetic archive"
@@ -55,6 +61,52 @@ def _tracking_block(mot: pd.Series, fragments: pd.DataFrame) -> dict[str, Any]:
     return block
 
 
+def _shape_rows(
+    store: ArtifactStore, experiment_id: str, truth: GroundTruth, tracks: pd.DataFrame, owner
+) -> pd.DataFrame | None:
+    keys = store.experiment(experiment_id)
+    if not store.exists(keys.fragments):
+        return None
+    pairs = shape_pairs(store.read_table(keys.fragments, FRAGMENTS), truth.fragments, owner)
+    ious, chamfers = [], []
+    poses = truth.poses.set_index(["fragment_id", "frame"])
+    for row in pairs.itertuples():
+        iou = chamfer = float("nan")
+        if row.status == "ok" and row.mesh_file and store.exists(keys.mesh(row.track_id)):
+            hull, _ = mesh_from_glb(store.read_bytes(keys.mesh(row.track_id)))
+            track = tracks[
+                (tracks.track_id == row.track_id) & (tracks.frame == row.reference_frame)
+            ]
+            pose = poses.loc[(row.fragment_id, row.reference_frame)]
+            rig_from_object = np.eye(4)
+            rig_from_object[:3, :3] = quaternion_to_rotation(pose.qw, pose.qx, pose.qy, pose.qz)
+            rig_from_object[:3, 3] = [pose.tx_mm, pose.ty_mm, pose.tz_mm]
+            origin = track[["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]].to_numpy()[0]
+            true_mesh = trimesh.load(truth.mesh_path(row.fragment_id), force="mesh")
+            iou, chamfer = mesh_agreement(hull, origin, true_mesh, rig_from_object)
+        ious.append(iou)
+        chamfers.append(chamfer)
+    pairs["iou"] = ious
+    pairs["chamfer_mm"] = chamfers
+    return pairs
+
+
+def _shape_block(pairs: pd.DataFrame) -> dict[str, Any]:
+    block: dict[str, Any] = volume_scores(
+        pairs["true_volume_mm3"].to_numpy(),
+        pairs["volume_bound_mm3"].to_numpy(),
+        pairs["volume_bound_hi_mm3"].to_numpy(),
+        pairs["volume_mm3"].to_numpy(),
+        pairs["volume_lo_mm3"].to_numpy(),
+        pairs["volume_hi_mm3"].to_numpy(),
+    )
+    block["median_iou"] = float(np.nanmedian(pairs["iou"])) if pairs["iou"].notna().any() else None
+    block["median_chamfer_mm"] = (
+        float(np.nanmedian(pairs["chamfer_mm"])) if pairs["chamfer_mm"].notna().any() else None
+    )
+    return block
+
+
 def _clean(value: Any) -> Any:
     if isinstance(value, dict):
         return {key: _clean(item) for key, item in value.items()}
@@ -72,6 +124,7 @@ def evaluate_archive(
     experiments: dict[str, Any] = {}
     all_counts: list[DetectionCounts] = []
     accumulators, names, all_fragments = [], [], []
+    all_shapes: list[pd.DataFrame] = []
     for folder in discover_experiments(truth_archive):
         experiment = open_experiment(folder, require_calibration=False)
         keys = store.experiment(experiment.experiment_id)
@@ -99,6 +152,14 @@ def evaluate_archive(
             "detection": _detection_block(counts),
             "tracking_fragments": tracking.fragments.to_dict("records"),
         }
+        pairs = _shape_rows(store, experiment.experiment_id, truth, tracks, tracking.owner)
+        if pairs is not None:
+            all_shapes.append(pairs)
+            experiments[experiment.experiment_id]["shape"] = _shape_block(pairs)
+            experiments[experiment.experiment_id]["shape_fragments"] = pairs[
+                ["track_id", "fragment_id", "status", "true_volume_mm3", "volume_bound_mm3",
+                 "volume_mm3", "volume_lo_mm3", "volume_hi_mm3", "iou", "chamfer_mm"]
+            ].to_dict("records")  # fmt: skip
     if not names:
         raise ArchiveError(
             "no experiment of the archive has results in the store",
@@ -114,6 +175,8 @@ def evaluate_archive(
         "detection": _detection_block(all_counts),
         "tracking": _tracking_block(mot.loc["OVERALL"], pooled),
     }
+    if all_shapes:
+        overall["shape"] = _shape_block(pd.concat(all_shapes, ignore_index=True))
     return _clean({"overall": overall, "experiments": experiments})
 
 
@@ -137,6 +200,15 @@ def _print_table(result: dict[str, Any]) -> None:
             f"{f(t['idf1']):>6} {t['id_switches']:>4} {f(t['position_rmse_mm']):>8} "
             f"{f(t['position_jitter_mm'], 4):>9} {f(t['centroid_offset_pct'], 2):>8} "
             f"{f(t['velocity_error_pct'], 2):>7} {f(t['gravity_error_pct'], 2):>7}"
+        )
+    shape = result["overall"].get("shape")
+    if shape:
+        print(
+            f"shape: {shape['fragments']} fragments, bound coverage {shape['bound_coverage']}, "
+            f"bound error {shape['bound_median_error_pct']} %, estimate |error| "
+            f"{shape['estimate_median_abs_error_pct']} %, interval coverage "
+            f"{shape['interval_coverage']}, IoU {shape['median_iou']}, "
+            f"Chamfer {shape['median_chamfer_mm']} mm"
         )
     for name, block in result["experiments"].items():
         if "error" in block:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import time
 from pathlib import Path
 
 from tqdm import tqdm
@@ -19,6 +20,7 @@ from fragtrack.errors import FragtrackError
 from fragtrack.io.archive import open_archive
 from fragtrack.io.store import ArtifactStore
 from fragtrack.pipeline import save_tracking, track_experiment
+from fragtrack.reconstruction import experiment_report, reconstruct_fragments
 
 NAME = "run"
 HELP = "run every experiment of an archive and write the results to a store"
@@ -48,6 +50,8 @@ def run_in_process(
         experiment = entry.experiment
         frames = len(experiment.frame_numbers) * min(2, len(experiment.camera_ids))
         try:
+            durations: dict[str, float] = {}
+            start = time.perf_counter()
             with tqdm(
                 total=frames, unit="frame", desc=experiment.id, file=sys.stderr, disable=quiet
             ) as bar:
@@ -58,6 +62,18 @@ def run_in_process(
                     progress=bar.update,
                 )
             save_tracking(store, result)
+            durations["tracking"] = time.perf_counter() - start
+            start = time.perf_counter()
+            n_tracks = int(result.tracks["track_id"].nunique()) if len(result.tracks) else 0
+            with tqdm(
+                total=n_tracks, unit="fragment", desc="shape", file=sys.stderr, disable=quiet
+            ) as bar:
+                fragments = reconstruct_fragments(store, experiment, config, progress=bar.update)
+            durations["shape"] = time.perf_counter() - start
+            store.write_text(
+                store.experiment(experiment.id).report,
+                experiment_report(experiment, fragments, result.problems, durations),
+            )
         except FragtrackError as exc:  # one failing experiment never fails the archive run
             failed.append((experiment.id, str(exc)))
             continue

@@ -1,0 +1,224 @@
+"""The shape stage of one experiment: tracking tables in, fragments table and meshes out.
+
+The step beside :mod:`fragtrack.pipeline` (which makes the tracking tables): for every track
+it builds the two-view hull, the volume bound and estimate, the mass and the motion figures
+(:mod:`fragtrack.shape.reconstruct`), writes ``meshes/<track_id>.glb`` and one row of
+``fragments.parquet``, and a human ``report.md``. One failing fragment never fails the
+experiment: it gets status ``failed`` and the error in its row.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+
+import pandas as pd
+
+from fragtrack.config import PipelineConfig
+from fragtrack.errors import InputError
+from fragtrack.io.archive import Experiment
+from fragtrack.io.meshes import mesh_to_glb
+from fragtrack.io.store import ArtifactStore
+from fragtrack.schema import DETECTIONS, FRAGMENTS, POINTS, TRACKS, from_records
+from fragtrack.shape.prior import ShapePrior, shipped_prior
+from fragtrack.shape.reconstruct import failed_row, fragment_inputs, reconstruct_fragment
+
+log = logging.getLogger(__name__)
+
+FragmentProgress = Callable[[int], None]
+"""Called with 1 after each fragment (a progress bar)."""
+
+
+@dataclass(frozen=True, eq=False)
+class TrackingTables:
+    """The tables the shape stage reads."""
+
+    tracks: pd.DataFrame
+    detections: pd.DataFrame
+    points: pd.DataFrame
+
+
+def load_tracking_tables(store: ArtifactStore, experiment_id: str) -> TrackingTables:
+    """Read an experiment's tracks, detections and points from the store."""
+    keys = store.experiment(experiment_id)
+    return TrackingTables(
+        tracks=store.read_table(keys.tracks, TRACKS),
+        detections=store.read_table(keys.detections, DETECTIONS),
+        points=store.read_table(keys.points, POINTS),
+    )
+
+
+def reconstruct_one(
+    store: ArtifactStore,
+    experiment: Experiment,
+    tables: TrackingTables,
+    track_id: int,
+    config: PipelineConfig,
+    prior: ShapePrior,
+    *,
+    raise_errors: bool = False,
+) -> dict[str, object]:
+    """Reconstruct one fragment, write its GLB, return its FRAGMENTS row.
+
+    An unexpected error becomes a row with status ``failed`` (one failing fragment never
+    fails the experiment), unless ``raise_errors`` (an orchestrator that records and reruns
+    failed fragments itself).
+    """
+    if experiment.rig is None or len(experiment.rig.cameras) < 2:
+        raise InputError(
+            "needs a calibrated rig of two cameras", path=experiment.yaml_path, field="cameras"
+        )
+    cam_a, cam_b = experiment.rig.cameras[:2]
+    cameras = {cam_a.camera_id: cam_a, cam_b.camera_id: cam_b}
+    try:
+        inputs = fragment_inputs(
+            track_id, tables.tracks, tables.detections, tables.points, tuple(cameras)
+        )
+        row, mesh = reconstruct_fragment(
+            inputs,
+            cameras,
+            experiment.density_g_cm3,
+            experiment_id=experiment.experiment_id,
+            track_id=track_id,
+            config=config.shape,
+            prior=prior,
+        )
+        if mesh is not None:
+            glb = mesh_to_glb(
+                mesh,
+                fragment_id=track_id,
+                experiment_id=experiment.experiment_id,
+                method=f"visual_hull_{row['method']}",
+                extras={
+                    "frames_used": row["frames_used"],
+                    "volume_bound_mm3": row["volume_bound_mm3"],
+                    "volume_mm3": row["volume_mm3"],
+                    "object_frame": "origin at the track position of reference_frame",
+                    "reference_frame": row["reference_frame"],
+                },
+            )
+            store.write_bytes(store.experiment(experiment.experiment_id).mesh(track_id), glb)
+        return row
+    except Exception as exc:  # one failing fragment never fails the experiment
+        if raise_errors:
+            raise
+        log.exception("fragment %s of %s failed", track_id, experiment.experiment_id)
+        return failed_row(
+            experiment.experiment_id,
+            track_id,
+            experiment.density_g_cm3,
+            f"{type(exc).__name__}: {exc}",
+            config.shape.method,
+        )
+
+
+def reconstruct_fragments(
+    store: ArtifactStore,
+    experiment: Experiment,
+    config: PipelineConfig,
+    *,
+    track_ids: Iterable[int] | None = None,
+    prior: ShapePrior | None = None,
+    progress: FragmentProgress | None = None,
+) -> pd.DataFrame:
+    """Reconstruct every (or the given) track of an experiment; write ``fragments.parquet``.
+
+    With ``track_ids``, only those fragments are recomputed and merged into the existing
+    fragments table (a rerun of the ones that failed).
+    """
+    prior = prior or shipped_prior()
+    tables = load_tracking_tables(store, experiment.experiment_id)
+    wanted = (
+        sorted(int(t) for t in tables.tracks["track_id"].unique())
+        if track_ids is None
+        else sorted(int(t) for t in track_ids)
+    )
+    rows = []
+    for track_id in wanted:
+        rows.append(reconstruct_one(store, experiment, tables, track_id, config, prior))
+        if progress is not None:
+            progress(1)
+    fragments = from_records(rows, FRAGMENTS)
+    keys = store.experiment(experiment.experiment_id)
+    if track_ids is not None and store.exists(keys.fragments):
+        earlier = store.read_table(keys.fragments, FRAGMENTS)
+        earlier = earlier[~earlier["track_id"].isin(wanted)]
+        fragments = pd.concat([earlier, fragments], ignore_index=True)
+    fragments = fragments.sort_values("track_id", kind="stable").reset_index(drop=True)
+    store.write_table(keys.fragments, fragments, FRAGMENTS)
+    return fragments
+
+
+def fragment_row_key(experiment_id: str, track_id: int) -> str:
+    """Store key of one fragment's row (before the rows are merged into fragments.parquet)."""
+    return f"{experiment_id}/fragment_rows/{int(track_id)}.parquet"
+
+
+def merge_fragment_rows(
+    store: ArtifactStore,
+    experiment: Experiment,
+    row_keys: Iterable[str],
+    failed: dict[int, str],
+    method: str,
+) -> pd.DataFrame:
+    """Merge per-fragment rows and failed fragments into ``fragments.parquet``."""
+    tables = [store.read_table(key, FRAGMENTS) for key in row_keys]
+    rows = [
+        failed_row(experiment.experiment_id, tid, experiment.density_g_cm3, error, method)
+        for tid, error in sorted(failed.items())
+    ]
+    tables.append(from_records(rows, FRAGMENTS))
+    tables = [table for table in tables if len(table)]
+    fragments = (
+        pd.concat(tables, ignore_index=True) if tables else from_records([], FRAGMENTS)
+    ).sort_values("track_id", kind="stable")
+    fragments = fragments.reset_index(drop=True)
+    store.write_table(store.experiment(experiment.experiment_id).fragments, fragments, FRAGMENTS)
+    return fragments
+
+
+def experiment_report(
+    experiment: Experiment,
+    fragments: pd.DataFrame,
+    problems: Iterable[str],
+    durations_s: dict[str, float],
+) -> str:
+    """A human summary of one experiment's run (markdown)."""
+    lines = [
+        f"# Experiment {experiment.experiment_id}",
+        "",
+        f"- folder: `{experiment.folder}`",
+        f"- frames {experiment.frame_range[0]}–{experiment.frame_range[1]} at "
+        f"{experiment.fps:g} fps, cameras {', '.join(experiment.camera_ids)}",
+        f"- density {experiment.density_g_cm3:g} g/cm³",
+        f"- written {time.strftime('%Y-%m-%d %H:%M:%S %Z')}",
+        "",
+        "## Stages",
+        "",
+        "| stage | seconds |",
+        "| --- | --- |",
+        *[f"| {stage} | {seconds:.2f} |" for stage, seconds in durations_s.items()],
+        "",
+        "## Fragments",
+        "",
+        "| track | status | volume bound mm³ | volume mm³ (90 %) | mass g | speed m/s | note |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in fragments.itertuples():
+        lines.append(
+            f"| {row.track_id} | {row.status} | {row.volume_bound_mm3:.0f} | "
+            f"{row.volume_mm3:.0f} ({row.volume_lo_mm3:.0f}–{row.volume_hi_mm3:.0f}) | "
+            f"{row.mass_g:.3f} | {row.speed_mm_s / 1000:.3f} | {row.error} |"
+        )
+    problems = list(problems)
+    if problems:
+        lines += ["", "## Problems", "", *[f"- {line}" for line in problems]]
+    lines += [
+        "",
+        "Volumes: the two-view hull is an upper bound; the estimate corrects it with the shape "
+        "prior and its 90 % interval. Mesh files are GLB in metres.",
+        "",
+    ]
+    return "\n".join(lines)
