@@ -1,4 +1,10 @@
-"""``fragtrack demo``: synthesize a small archive and run every stage on it."""
+"""``fragtrack demo``: synthesize a small archive and run every stage on it.
+
+The chain a user runs on a real archive: calibrate each experiment's rig from its board and
+sphere-target images (``fragtrack calibrate rig``), run the archive on Prefect (ephemeral
+mode: no server needed) through segmentation, stereo, tracking and shape (``fragtrack run``),
+then compare with the ground truth (``fragtrack evaluate``).
+"""
 
 from __future__ import annotations
 
@@ -10,10 +16,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from fragtrack.config import PipelineConfig, SynthConfig
-from fragtrack.io.archive import open_archive
-from fragtrack.io.store import ArtifactStore
-from fragtrack.pipeline import save_tracking, track_experiment
+from fragtrack.config import SynthConfig
+from fragtrack.io.archive import discover_experiments
 from fragtrack.synth.archive import synthesize_archive
 
 NAME = "demo"
@@ -29,14 +33,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--out", type=Path, default=Path("demo-output"), help="folder for the archive and store"
     )
     parser.add_argument("--seed", type=int, default=DEMO_SYNTH.seed)
+    parser.add_argument("--in-process", action="store_true", help="run the stages without Prefect")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def run(args: argparse.Namespace) -> int:
+    from fragtrack.cli import main  # the demo runs the same commands a user would
+
     out: Path = args.out
     archive = out / "archive"
-    store_dir = out / "store"
-    for folder in (archive, store_dir):
+    store = out / "store"
+    for folder in (archive, store):
         if folder.exists():
             shutil.rmtree(folder)
     synth = dataclasses.replace(DEMO_SYNTH, seed=args.seed)
@@ -44,26 +51,15 @@ def run(args: argparse.Namespace) -> int:
     with tqdm(total=total, unit="frame", desc="synth", file=sys.stderr, disable=args.quiet) as bar:
         synthesize_archive(archive, synth, progress=bar.update)
 
-    store = ArtifactStore(str(store_dir))
-    config = PipelineConfig()
-    failed = []
-    entries = open_archive(archive)
-    for entry in entries:
-        if not entry.ok:
-            failed.append(f"{entry.folder}: {entry.error}")
-            continue
-        experiment = entry.experiment
-        assert experiment is not None
-        frames = len(experiment.frame_numbers) * len(experiment.camera_ids)
-        with tqdm(
-            total=frames, unit="frame", desc=experiment.id, file=sys.stderr, disable=args.quiet
-        ) as bar:
-            result = track_experiment(experiment, config, progress=bar.update)
-        save_tracking(store, result)
-        for problem in result.problems:
-            print(f"{experiment.id}: {problem}", file=sys.stderr)
+    status = 0
+    for folder in discover_experiments(archive):
+        print(f"== calibrate rig {folder.name}", flush=True)
+        status |= main(["calibrate", "rig", str(folder)])
+    print("== run", flush=True)
+    run_args = ["run", str(archive), "--store", str(store)]
+    status |= main(run_args + (["--in-process"] if args.in_process else []))
+    print("== evaluate", flush=True)
+    status |= main(["evaluate", "--store", str(store), "--truth", str(archive)])
     print(f"archive: {archive.resolve()}")
-    print(f"results: {store_dir.resolve()}")
-    for line in failed:
-        print(f"failed: {line}")
-    return 1 if failed else 0
+    print(f"results: {store.resolve()}  (tables, meshes/*.glb, report.md per experiment)")
+    return status
