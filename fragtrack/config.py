@@ -73,6 +73,10 @@ class SegmentationConfig:
     """Smallest connected component kept (pixels above threshold)."""
     contour_level: float = 0.5
     """Iso-level of the soft foreground map (difference / fragment contrast) for the contour."""
+    camera_processes: int = 2
+    """Cameras segmented at the same time, each in its own process
+    (:func:`fragtrack.pipeline.track_experiment`); 1: one after the other in this process.
+    Experiments of fewer than ``PARALLEL_MIN_FRAMES`` frames always run in this process."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +127,25 @@ class TrackingConfig:
     max_coast_frames: int = 25
     """A confirmed track survives this many consecutive missed frames, then dies (the
     ballistic prediction drifts by ~0.01 mm over 25 frames at 12 500 fps)."""
+    merged_points: Literal["weak", "full", "skip"] = "weak"
+    """Points of merged silhouettes (``split`` and ``ambiguous`` pairs, and pairs that share a
+    detection with another pair of the frame: a blob of two fragments in one view) are off by
+    10–20 % of the fragment's size. ``weak``: they keep a confirmed track alive as
+    measurements of std ``merged_point_sigma_mm`` (rows of status ``weak``, not used for
+    motion) and start no track; ``full``: ordinary measurements; ``skip``: ignored."""
+    merged_point_sigma_mm: float = 3.0
+    """Per-axis std of a point of a merged silhouette (``merged_points: weak``)."""
+    link_max_gap_frames: int = 150
+    """Track segments up to this many frames apart on one ballistic parabola are joined into
+    one track (:mod:`fragtrack.linking`); 0 turns re-linking off."""
+    link_fit_frames: int = 30
+    """Measured points at each segment's end fitted for the link test."""
+    link_chi2: float = 40.0
+    """Gate on the squared Mahalanobis distance of the two segments' states (6 d.o.f.)."""
+    link_offset_sigma_mm: float = 0.5
+    """Systematic position difference allowed between two segments of one fragment."""
+    link_velocity_sigma_mm_s: float = 50.0
+    """Systematic velocity difference allowed between two segments of one fragment."""
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,9 @@ every such problem, frames without detections, one-view and ambiguous detections
 
 from __future__ import annotations
 
+import multiprocessing
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +23,7 @@ import pandas as pd
 
 from fragtrack.config import PipelineConfig, SegmentationConfig
 from fragtrack.errors import FrameReadError, InputError
-from fragtrack.io.archive import Experiment
+from fragtrack.io.archive import Experiment, open_experiment
 from fragtrack.io.frames import FrameSource
 from fragtrack.io.store import ArtifactStore
 from fragtrack.motion import smooth_tracks
@@ -32,6 +34,9 @@ from fragtrack.tracking import track_points
 from fragtrack.triangulation import triangulate_matches
 
 DEFAULT_CHUNK = 50
+PARALLEL_MIN_FRAMES = 100
+"""Experiments with fewer frames segment their cameras in this process (a child process
+costs about a second to start)."""
 _MAX_LISTED = 10
 
 Progress = Callable[[int], None]
@@ -152,6 +157,58 @@ def _summarize(
     return lines
 
 
+def _segment_in_child(
+    folder: str, camera_id: str, config: SegmentationConfig, chunk_size: int
+) -> tuple[pd.DataFrame, list[str]]:
+    """Worker of :func:`_segment_cameras`: reopen the experiment and segment one camera."""
+    experiment = open_experiment(folder)
+    return segment_camera(experiment, camera_id, config, chunk_size=chunk_size)
+
+
+def _segment_cameras(
+    experiment: Experiment,
+    camera_ids: list[str],
+    config: PipelineConfig,
+    chunk_size: int,
+    progress: Progress | None,
+) -> list[tuple[pd.DataFrame, list[str]]]:
+    """Detections and problems per camera: one process per camera, or one after the other."""
+    processes = min(config.segmentation.camera_processes, len(camera_ids))
+    if processes < 1:
+        raise InputError(
+            f"is {config.segmentation.camera_processes}",
+            field="segmentation.camera_processes",
+            expected="≥ 1",
+        )
+    if processes == 1 or len(experiment.frame_numbers) < PARALLEL_MIN_FRAMES:
+        return [
+            segment_camera(
+                experiment, camera_id, config.segmentation, chunk_size=chunk_size, progress=progress
+            )
+            for camera_id in camera_ids
+        ]
+    # spawn, not fork: the caller may run threads (a Prefect worker), and a forked child of a
+    # threaded process can deadlock on a lock held by another thread.
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
+        futures = [
+            pool.submit(
+                _segment_in_child,
+                str(experiment.folder),
+                camera_id,
+                config.segmentation,
+                chunk_size,
+            )
+            for camera_id in camera_ids
+        ]
+        results = []
+        for future in futures:
+            results.append(future.result())
+            if progress is not None:
+                progress(len(experiment.frame_numbers))
+    return results
+
+
 def track_experiment(
     experiment: Experiment,
     config: PipelineConfig,
@@ -170,7 +227,8 @@ def track_experiment(
     chunk_size : int
         Frames per segmentation call.
     progress : callable, optional
-        Receives the number of frames segmented, per chunk and camera.
+        Receives the number of frames segmented, per chunk and camera (per camera when the
+        cameras are segmented in child processes, ``segmentation.camera_processes`` > 1).
 
     Returns
     -------
@@ -186,14 +244,9 @@ def track_experiment(
     cam_a, cam_b = experiment.rig.cameras[:2]
     problems: list[str] = []
     tables = []
-    for camera in (cam_a, cam_b):
-        detections, lines = segment_camera(
-            experiment,
-            camera.camera_id,
-            config.segmentation,
-            chunk_size=chunk_size,
-            progress=progress,
-        )
+    for detections, lines in _segment_cameras(
+        experiment, [cam_a.camera_id, cam_b.camera_id], config, chunk_size, progress
+    ):
         tables.append(detections)
         problems.extend(lines)
     tables = [table for table in tables if len(table)]

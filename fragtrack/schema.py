@@ -241,7 +241,7 @@ TRACKS = TableSchema(
         ("track_id", "int64", "fragment id: 1-based, in order of track confirmation"),
         ("frame", "int64", "frame number"),
         ("t_s", "float64", "frame / fps"),
-        ("status", "string", "measured | coasted (predicted through a missed frame)"),
+        ("status", "string", "measured | coasted (predicted, no point) | weak (merged blob point)"),
         ("detection_id_a", "int64", "detection in camera a of the assigned point; -1 coasted"),
         ("detection_id_b", "int64", "detection in camera b of the assigned point; -1 coasted"),
         ("x_raw_mm", "float64", "triangulated point assigned to the track; NaN when coasted"),

@@ -15,7 +15,14 @@ A tentative track is confirmed once it has ``birth_hits`` hits within ``birth_wi
 from its start (else dropped); it then gets the next fragment id (1, 2, ... in order of
 confirmation) and its rows from its start are kept. A confirmed track missing its point
 *coasts* on the prediction and keeps its id for up to ``max_coast_frames`` consecutive frames,
-then dies; coasted rows after a track's last hit are dropped.
+then dies; coasted rows after a track's last hit are dropped. Points of merged silhouettes
+(:func:`unmerged`: split or ambiguous pairs, or a detection shared by two pairs) are biased by
+millimetres: by default (``merged_points="weak"``) they are measurements of a large std
+``merged_point_sigma_mm`` for confirmed tracks only (rows of status ``weak``): they keep the
+track and its id through a long merge without moving its state, and start no track. Finally
+the segments of one
+fragment separated by a longer gap (merged in both views, cut by the border) are joined when
+they lie on one ballistic parabola (:func:`fragtrack.linking.link_tracks`).
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ from scipy.optimize import linear_sum_assignment
 
 from fragtrack.config import TrackingConfig
 from fragtrack.errors import InputError
+from fragtrack.linking import link_tracks
 from fragtrack.schema import TRACKS, conform, empty
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
@@ -59,6 +67,31 @@ def estimate_measurement_sigma(points: pd.DataFrame, *, floor_mm: float = 0.001)
     return max(float(np.median(good)) / (0.6745 * np.sqrt(2.0)), floor_mm)
 
 
+def unmerged(points: pd.DataFrame) -> np.ndarray:
+    """Mask of the points that come from one whole silhouette in each view.
+
+    A point is left out when its pair is not ``matched`` (``split``, ``ambiguous``) or when one
+    of its detections is also part of another point of the same frame: then that detection is
+    a blob of two fragments, and its centroid is neither's.
+
+    Parameters
+    ----------
+    points : pandas.DataFrame
+        Rows of the :data:`~fragtrack.schema.POINTS` table.
+
+    Returns
+    -------
+    (N,) bool ndarray
+    """
+    if len(points) == 0:
+        return np.zeros(0, dtype=bool)
+    keep = (points["match_status"] == "matched").to_numpy().copy()
+    for column in ("detection_id_a", "detection_id_b"):
+        shared = points.duplicated(subset=["frame", column], keep=False).to_numpy()
+        keep &= ~shared
+    return keep
+
+
 def _transition(dt: float) -> tuple[np.ndarray, np.ndarray]:
     F = np.eye(6)
     F[:3, 3:] = dt * np.eye(3)
@@ -74,6 +107,12 @@ def _process_noise(dt: float, accel_sigma: float) -> np.ndarray:
         index = [axis, axis + 3]
         Q[np.ix_(index, index)] = block
     return Q
+
+
+def _status(measurement: dict[str, object] | None) -> str:
+    if measurement is None:
+        return "coasted"
+    return "weak" if measurement.get("weak", False) else "measured"
 
 
 @dataclass
@@ -95,7 +134,7 @@ class _Track:
         row = {
             "frame": frame,
             "t_s": t_s,
-            "status": "measured" if measurement else "coasted",
+            "status": _status(measurement),
             "detection_id_a": measurement["detection_id_a"] if measurement else -1,
             "detection_id_b": measurement["detection_id_b"] if measurement else -1,
             "x_raw_mm": measurement["x_mm"] if measurement else np.nan,
@@ -146,6 +185,7 @@ class Tracker:
         self.config = config
         self.gravity = gravity.reshape(3, 1)
         self.R = np.eye(3) * measurement_sigma_mm**2
+        self.R_weak = np.eye(3) * config.merged_point_sigma_mm**2
         self.live: list[_Track] = []
         self.finished: list[_Track] = []
         self.next_id = 1
@@ -163,26 +203,34 @@ class Tracker:
         kf.R = self.R.copy()
         return _Track(kf=kf, first_frame=frame)
 
-    def _costs(self, tracks: list[_Track], z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _costs(
+        self, tracks: list[_Track], z: np.ndarray, weak: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(T, M) assignment cost and in-gate mask of tracks against measurements."""
         cost = np.empty((len(tracks), len(z)))
         for k, track in enumerate(tracks):
             innovation = z - (_H @ track.kf.x)[:, 0]
             if self.config.gate == "mahalanobis":
-                S = _H @ track.kf.P @ _H.T + self.R
-                cost[k] = np.einsum("ij,jk,ik->i", innovation, np.linalg.inv(S), innovation)
+                HPH = _H @ track.kf.P @ _H.T
+                for flag, R in ((False, self.R), (True, self.R_weak)):
+                    chosen = weak == flag
+                    if chosen.any():
+                        inverse = np.linalg.inv(HPH + R)
+                        cost[k, chosen] = np.einsum(
+                            "ij,jk,ik->i", innovation[chosen], inverse, innovation[chosen]
+                        )
             else:
                 cost[k] = np.linalg.norm(innovation, axis=1)
         limit = self.config.gate_chi2 if self.config.gate == "mahalanobis" else self.config.gate_mm
         return cost, cost <= limit
 
     def _assign(
-        self, tracks: list[_Track], z: np.ndarray, free: np.ndarray
+        self, tracks: list[_Track], z: np.ndarray, free: np.ndarray, weak: np.ndarray
     ) -> list[tuple[_Track, int]]:
         candidates = np.flatnonzero(free)
         if not tracks or len(candidates) == 0:
             return []
-        cost, inside = self._costs(tracks, z[candidates])
+        cost, inside = self._costs(tracks, z[candidates], weak[candidates])
         rows, cols = linear_sum_assignment(np.where(inside, cost, _OUT_OF_GATE))
         return [
             (tracks[r], int(candidates[c])) for r, c in zip(rows, cols, strict=True) if inside[r, c]
@@ -203,20 +251,22 @@ class Tracker:
         self.frame, self.t_s = frame, t_s
         z = np.array([[m["x_mm"], m["y_mm"], m["z_mm"]] for m in measurements], dtype=np.float64)
         z = z.reshape(-1, 3)
+        weak = np.array([bool(m.get("weak", False)) for m in measurements], dtype=bool)
         free = np.ones(len(z), dtype=bool)
         assigned: dict[int, int] = {}
-        for group in (
-            [t for t in self.live if t.confirmed],
-            [t for t in self.live if not t.confirmed],
+        # Weak measurements (merged silhouettes) only feed confirmed tracks.
+        for group, usable in (
+            ([t for t in self.live if t.confirmed], np.ones(len(z), dtype=bool)),
+            ([t for t in self.live if not t.confirmed], ~weak),
         ):
-            for track, index in self._assign(group, z, free):
+            for track, index in self._assign(group, z, free & usable, weak):
                 free[index] = False
                 assigned[id(track)] = index
         survivors = []
         for track in self.live:
             index = assigned.get(id(track))
             if index is not None:
-                track.kf.update(z[index].reshape(3, 1))
+                track.kf.update(z[index].reshape(3, 1), R=self.R_weak if weak[index] else None)
                 track.hits += 1
                 track.misses = 0
                 track.record(frame, t_s, measurements[index])
@@ -230,7 +280,7 @@ class Tracker:
                 survivors.append(track)
             elif track.confirmed:
                 self.finished.append(track)
-        for index in np.flatnonzero(free):
+        for index in np.flatnonzero(free & ~weak):
             track = self._new_track(measurements[index], frame)
             track.record(frame, t_s, measurements[index])
             if self.config.birth_hits <= 1:
@@ -274,7 +324,8 @@ def track_points(
     ----------
     points : pandas.DataFrame
         The :data:`~fragtrack.schema.POINTS` table; rows with a status other than ``ok`` are
-        ignored.
+        ignored; points of merged silhouettes (:func:`unmerged`) are taken as
+        ``config.merged_points`` says.
     config : TrackingConfig
     fps : float
         Frame rate; every frame from the first to the last point is a filter step, also
@@ -307,10 +358,17 @@ def track_points(
         sigma = estimate_measurement_sigma(points, floor_mm=config.min_measurement_sigma_mm)
     tracker = Tracker(config, np.asarray(gravity, dtype=np.float64), sigma)
     good = points[(points["status"] == "ok") & np.isfinite(points["x_mm"])]
+    whole = unmerged(good)
+    if config.merged_points == "skip":
+        good = good[whole]
+    else:
+        good = good.assign(weak=~whole if config.merged_points == "weak" else False)
     if len(good) == 0:
         return empty(TRACKS)
     columns = ["x_mm", "y_mm", "z_mm", "detection_id_a", "detection_id_b"]
+    columns += ["weak"] if "weak" in good else []
     by_frame = {int(f): g[columns].to_dict("records") for f, g in good.groupby("frame")}
     for frame in range(min(by_frame), max(by_frame) + 1):
         tracker.step(frame, frame / fps, by_frame.get(frame, []))
-    return tracker.finish(experiment_id)
+    tracks = tracker.finish(experiment_id)
+    return link_tracks(tracks, config, gravity_mm_s2=np.asarray(gravity, np.float64), fps=fps)

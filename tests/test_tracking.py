@@ -140,12 +140,14 @@ def test_clutter_is_not_born_and_a_long_gap_kills_the_track():
     clutter[["x_mm", "y_mm", "z_mm"]] = clutter_xyz
     clutter["frame"] = np.repeat(np.arange(N_FRAMES), 2)
     clutter["t_s"] = clutter["frame"] / FPS
-    clutter["detection_id_a"] = 99
+    # Distinct detection ids: each clutter point is a whole-silhouette match (not "merged").
+    clutter["detection_id_a"] = 99 + np.arange(len(clutter))
+    clutter["detection_id_b"] = 99 + np.arange(len(clutter))
 
     everything = pd.concat([points, clutter], ignore_index=True).sort_values("frame")
-    tracks = _track(everything, max_coast_frames=5)
+    tracks = _track(everything, max_coast_frames=5, link_max_gap_frames=0)
     purity = _purity(tracks)
-    assert all(99 not in s for s in purity.values())
+    assert all(max(s) < 99 for s in purity.values())
     # Fragment 1 one track; fragment 0 two: the one before the gap and a new id after it.
     owners = sorted(
         (min(tracks[tracks.track_id == t].frame), next(iter(s)), t) for t, s in purity.items()
@@ -156,6 +158,19 @@ def test_clutter_is_not_born_and_a_long_gap_kills_the_track():
     assert second[0] == 160 and second[2] > first[2]
     # Ids are 1-based in order of birth: the two born at frame 0 are 1 and 2.
     assert sorted(o[2] for o in owners if o[0] == 0) == [1, 2] and second[2] == 3
+    # With re-linking (the default) the two segments of fragment 0 lie on one parabola: one
+    # track again, its 10 hidden frames coasted on the parabola fitted to both sides.
+    linked = _track(everything, max_coast_frames=5)
+    purity = _purity(linked)
+    assert sorted(purity) == [1, 2] and all(len(s) == 1 for s in purity.values())
+    tid = next(t for t, s in purity.items() if s == {0})
+    rows = linked[linked.track_id == tid].set_index("frame")
+    assert list(rows.index) == list(range(N_FRAMES))
+    assert (rows.loc[150:159, "status"] == "coasted").all()
+    gap = rows.loc[150:159, ["x_mm", "y_mm", "z_mm"]].to_numpy()
+    # 60 points of ~0.012 mm noise per axis fix the parabola to ~0.005 mm in the gap: 0.05 mm
+    # is a 10 σ bound.
+    assert np.max(np.linalg.norm(gap - centers[150:160, 0], axis=1)) < 0.05
 
 
 def test_measurement_sigma_from_ray_residuals_and_argument_checks():
@@ -172,3 +187,34 @@ def test_measurement_sigma_from_ray_residuals_and_argument_checks():
         track_points(points, TrackingConfig(), fps=FPS)
     with pytest.raises(InputError, match="fps"):
         track_points(points, TrackingConfig(), fps=0.0, gravity_mm_s2=GRAVITY_MM_S2)
+
+
+def test_a_long_merge_keeps_both_ids_with_weak_points():
+    """60 frames in which two fragments give one biased point (a blob in one view)."""
+    centers, _ = _fragments(2, seed=9)
+    present = np.ones(centers.shape[:2], bool)
+    merged = np.arange(100, 160)
+    present[merged, 1] = False  # fragment 1 is inside fragment 0's blob
+    points, _ = points_of(
+        rig(), np.arange(N_FRAMES), centers, noise_px=NOISE_PX, rng=np.random.default_rng(10)
+    )
+    points = points[present[points.frame, points.detection_id_a]].copy()
+    # The blob's point: between the two centres (a split pair, biased by millimetres).
+    blob = points.frame.isin(merged) & (points.detection_id_a == 0)
+    mix = 0.5 * (centers[merged, 0] + centers[merged, 1])
+    points.loc[blob, ["x_mm", "y_mm", "z_mm"]] = mix[points.loc[blob, "frame"] - merged[0]]
+    points.loc[blob, "match_status"] = "split"
+    assert np.all(np.linalg.norm(centers[merged, 0] - centers[merged, 1], axis=1) > 1.0)
+    tracks = _track(points)
+    purity = _purity(tracks)
+    assert sorted(purity) == [1, 2] and all(len(s) == 1 for s in purity.values())
+    for _, group in tracks.groupby("track_id"):
+        assert group.frame.min() == 0 and group.frame.max() == N_FRAMES - 1
+        hidden = group[group.frame.isin(merged)]
+        assert set(hidden.status) <= {"weak", "coasted"}
+    # The biased points never enter the motion: every measured raw point is a true one
+    # (0.012 mm noise per axis; 0.1 mm is > 5 σ of the 3D error).
+    measured = tracks[tracks.status == "measured"]
+    truth = centers[measured.frame, measured.detection_id_a]
+    raw = measured[["x_raw_mm", "y_raw_mm", "z_raw_mm"]].to_numpy()
+    assert np.max(np.linalg.norm(raw - truth, axis=1)) < 0.1
