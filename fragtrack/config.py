@@ -135,16 +135,19 @@ class TrackingConfig:
     motion) and start no track; ``full``: ordinary measurements; ``skip``: ignored."""
     merged_point_sigma_mm: float = 3.0
     """Per-axis std of a point of a merged silhouette (``merged_points: weak``)."""
-    link_max_gap_frames: int = 150
+    outlier_mm: float = 0.25
+    """A measured point farther than this (and 6 robust sigmas) from its track's fitted
+    parabola becomes ``weak`` (:func:`fragtrack.linking.demote_outliers`); 0: off."""
+    link_max_gap_frames: int = 250
     """Track segments up to this many frames apart on one ballistic parabola are joined into
     one track (:mod:`fragtrack.linking`); 0 turns re-linking off."""
     link_fit_frames: int = 30
     """Measured points at each segment's end fitted for the link test."""
     link_chi2: float = 40.0
     """Gate on the squared Mahalanobis distance of the two segments' states (6 d.o.f.)."""
-    link_offset_sigma_mm: float = 0.5
+    link_offset_sigma_mm: float = 1.0
     """Systematic position difference allowed between two segments of one fragment."""
-    link_velocity_sigma_mm_s: float = 50.0
+    link_velocity_sigma_mm_s: float = 150.0
     """Systematic velocity difference allowed between two segments of one fragment."""
 
 

@@ -319,3 +319,257 @@ def _gap_rows(
         if column not in rows:
             rows[column] = np.nan
     return conform(rows, TRACKS)
+
+
+def extend_tracks(
+    tracks: pd.DataFrame,
+    points: pd.DataFrame,
+    config: TrackingConfig,
+    *,
+    gravity_mm_s2: np.ndarray,
+    fps: float,
+) -> pd.DataFrame:
+    """Grow every track backwards from its first and forwards from its last measured point.
+
+    The Kalman tracker only starts a track from whole-silhouette points, so a fragment that is
+    merged with another from the first frame on is found late. Its parabola (a ballistic fit
+    with known gravity to the ``link_fit_frames`` measured points nearest the end, refitted as
+    points are added) predicts where it was: frame by frame outwards, the nearest point not
+    used by any track is taken when it lies within the gate (squared Mahalanobis distance
+    ``gate_chi2`` with the fit's covariance plus the point's noise, ``measurement_sigma`` or
+    ``merged_point_sigma_mm`` for a weak point); up to ``max_coast_frames`` frames in a row
+    may be without one. New rows are ``measured`` or ``weak``, with the parabola's position
+    and velocity as the track state; coasted rows only between two taken points.
+
+    Parameters
+    ----------
+    tracks : pandas.DataFrame
+        The tracks table.
+    points : pandas.DataFrame
+        The points the tracker was given: ``frame``, ``x_mm``, ``y_mm``, ``z_mm``,
+        ``detection_id_a``, ``detection_id_b`` and a bool ``weak``.
+    config : TrackingConfig
+    gravity_mm_s2 : (3,) ndarray
+    fps : float
+
+    Returns
+    -------
+    pandas.DataFrame
+        The tracks table with the new rows.
+    """
+    g = np.asarray(gravity_mm_s2, dtype=np.float64).reshape(3)
+    if len(tracks) == 0 or len(points) == 0 or config.link_max_gap_frames <= 0:
+        return tracks
+    sigma = config.measurement_sigma_mm or config.min_measurement_sigma_mm
+    weak = points["weak"].to_numpy(bool) if "weak" in points else np.zeros(len(points), bool)
+    xyz = points[["x_mm", "y_mm", "z_mm"]].to_numpy(np.float64)
+    frames = points["frame"].to_numpy(np.int64)
+    ids_a = points["detection_id_a"].to_numpy(np.int64)
+    ids_b = points["detection_id_b"].to_numpy(np.int64)
+    by_frame = pd.Series(np.arange(len(points))).groupby(frames).apply(list).to_dict()
+    keys = [tracks[c].astype(int).tolist() for c in ("frame", "detection_id_a", "detection_id_b")]
+    used_a = set(zip(keys[0], keys[1], strict=True))
+    used_b = set(zip(keys[0], keys[2], strict=True))
+    used_pair = set(zip(*keys, strict=True))
+    first, last = int(frames.min()), int(frames.max())
+    parts = []
+    for segment in _segments(tracks):
+        if len(segment.t) < _MIN_FIT_POINTS:
+            parts.append(segment.rows)
+            continue
+        new_rows = []
+        for direction in (-1, 1):
+            taken: list[tuple[int, int]] = []
+            t_fit = list(segment.t[::-direction][: config.link_fit_frames])
+            x_fit = list(segment.xyz[::-direction][: config.link_fit_frames])
+            frame = segment.first_frame if direction < 0 else segment.last_frame
+            misses = 0
+            state = None
+            while misses <= config.max_coast_frames:
+                frame += direction
+                if frame < first or frame > last:
+                    break
+                if state is None or len(taken) % 10 == 0:
+                    state = fit_ballistic(
+                        np.array(t_fit), np.array(x_fit), g, 0.0, sigma_floor_mm=sigma
+                    )
+                t = frame / fps
+                noise = max(state.rms_mm, sigma)
+                best = _nearest(state, t, g, by_frame.get(frame, []), xyz, weak, config, noise)
+                if best is None or _is_used(
+                    (frame, int(ids_a[best]), int(ids_b[best])),
+                    bool(weak[best]),
+                    used_a,
+                    used_b,
+                    used_pair,
+                ):
+                    misses += 1
+                    continue
+                misses = 0
+                taken.append((frame, best))
+                used_a.add((frame, int(ids_a[best])))
+                used_b.add((frame, int(ids_b[best])))
+                used_pair.add((frame, int(ids_a[best]), int(ids_b[best])))
+                if not weak[best]:
+                    t_fit = [t, *t_fit][: config.link_fit_frames]
+                    x_fit = [xyz[best], *x_fit][: config.link_fit_frames]
+            if taken:
+                new_rows.append(_extension_rows(segment, taken, state, g, fps, points, weak))
+        parts.append(pd.concat([segment.rows, *new_rows], ignore_index=True))
+    out = pd.concat(parts, ignore_index=True)
+    return (
+        conform(out, TRACKS)
+        .sort_values(["track_id", "frame"], kind="stable")
+        .reset_index(drop=True)
+    )
+
+
+def _is_used(
+    key: tuple[int, int, int],
+    weak: bool,
+    used_a: set[tuple[int, int]],
+    used_b: set[tuple[int, int]],
+    used_pair: set[tuple[int, int, int]],
+) -> bool:
+    """Whether a point (frame, detection a, detection b) is taken: when its pair is, and a
+    whole-silhouette point also when either detection is (a merged blob's detection is
+    shared by the points of its fragments)."""
+    frame, id_a, id_b = key
+    if key in used_pair:
+        return True
+    return not weak and ((frame, id_a) in used_a or (frame, id_b) in used_b)
+
+
+def _nearest(
+    state: BallisticState,
+    t: float,
+    g: np.ndarray,
+    candidates: list[int],
+    xyz: np.ndarray,
+    weak: np.ndarray,
+    config: TrackingConfig,
+    sigma: float,
+) -> int | None:
+    """Index of the candidate point nearest the prediction at ``t`` within the gate, or None."""
+    if not candidates:
+        return None
+    tau = t - state.t_ref_s
+    coefficients = state.state.reshape(2, 3)
+    predicted = _evaluate(coefficients, np.array([tau]), g)[0]
+    jacobian = np.hstack([np.eye(3), tau * np.eye(3)])
+    covariance = jacobian @ state.covariance @ jacobian.T
+    best, best_d2 = None, config.gate_chi2
+    for index in candidates:
+        noise = config.merged_point_sigma_mm if weak[index] else sigma
+        innovation = xyz[index] - predicted
+        d2 = float(innovation @ np.linalg.solve(covariance + noise**2 * np.eye(3), innovation))
+        if d2 <= best_d2:
+            best, best_d2 = index, d2
+    return best
+
+
+def _extension_rows(
+    segment: _Segment,
+    taken: list[tuple[int, int]],
+    state: BallisticState,
+    g: np.ndarray,
+    fps: float,
+    points: pd.DataFrame,
+    weak: np.ndarray,
+) -> pd.DataFrame:
+    """Rows of the frames from the segment's end to the farthest taken point."""
+    taken_at = dict(taken)
+    far = taken[-1][0]
+    if far < segment.first_frame:
+        frames = np.arange(far, segment.first_frame)
+    else:
+        frames = np.arange(segment.last_frame + 1, far + 1)
+    t = frames / fps
+    coefficients = state.state.reshape(2, 3)
+    tau = t - state.t_ref_s
+    position = _evaluate(coefficients, tau, g)
+    velocity = coefficients[1][None] + tau[:, None] * g[None]
+    block = state.covariance[np.ix_([0, 3], [0, 3])]
+    position_var = block[0, 0] + 2 * tau * block[0, 1] + tau**2 * block[1, 1]
+    index = np.array([taken_at.get(int(f), -1) for f in frames])
+    hit = index >= 0
+    safe = np.where(hit, index, 0)
+    raw = points[["x_mm", "y_mm", "z_mm"]].to_numpy(np.float64)[safe]
+    raw[~hit] = np.nan
+    status = np.where(~hit, "coasted", np.where(weak[safe], "weak", "measured"))
+    rows = pd.DataFrame(
+        {
+            "experiment_id": segment.rows["experiment_id"].iloc[0],
+            "track_id": segment.track_id,
+            "frame": frames,
+            "t_s": t,
+            "status": status,
+            "detection_id_a": np.where(hit, points["detection_id_a"].to_numpy()[safe], -1),
+            "detection_id_b": np.where(hit, points["detection_id_b"].to_numpy()[safe], -1),
+            "x_raw_mm": raw[:, 0],
+            "y_raw_mm": raw[:, 1],
+            "z_raw_mm": raw[:, 2],
+            "x_mm": position[:, 0],
+            "y_mm": position[:, 1],
+            "z_mm": position[:, 2],
+            "vx_mm_s": velocity[:, 0],
+            "vy_mm_s": velocity[:, 1],
+            "vz_mm_s": velocity[:, 2],
+            "position_sigma_mm": np.sqrt(position_var),
+            "velocity_sigma_mm_s": np.sqrt(block[1, 1]),
+        }
+    )
+    for column in TRACKS.names:
+        if column not in rows:
+            rows[column] = np.nan
+    return conform(rows, TRACKS)
+
+
+def demote_outliers(
+    tracks: pd.DataFrame, config: TrackingConfig, *, gravity_mm_s2: np.ndarray
+) -> pd.DataFrame:
+    """Mark measured points far off their track's parabola as ``weak``.
+
+    Per track, the ballistic trajectory with known gravity is fitted to the measured raw
+    points with repeated outlier rejection; points farther than ``max(6 σ, outlier_mm)`` from
+    it (σ the robust residual scale) become ``weak``: a blob of two fragments paired as one
+    whole silhouette (the other fragment cut by the border in the other view) gives points
+    millimetres off, which no gate catches. Unmodelled drag bends a real trajectory by
+    ~0.03 mm over 20 ms (1.5 % of g for a 20 mm rock at 3 m/s), well inside ``outlier_mm``.
+    """
+    g = np.asarray(gravity_mm_s2, dtype=np.float64).reshape(3)
+    if len(tracks) == 0 or config.outlier_mm <= 0:
+        return tracks
+    out = tracks.copy()
+    status = out["status"].to_numpy(dtype=object).copy()
+    for _, index in out.groupby("track_id").indices.items():
+        rows = out.iloc[index]
+        measured = (rows["status"] == "measured").to_numpy()
+        if measured.sum() < 2 * _MIN_FIT_POINTS:
+            continue
+        t = rows["t_s"].to_numpy(np.float64)[measured]
+        xyz = rows[_RAW].to_numpy(np.float64)[measured]
+        residual, scale = _robust_ballistic(t, xyz, g)
+        far = residual > max(6.0 * scale, config.outlier_mm)
+        status[index[np.flatnonzero(measured)[far]]] = "weak"
+    out["status"] = status
+    return conform(out, TRACKS)
+
+
+def _robust_ballistic(t: np.ndarray, xyz: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, float]:
+    """Residual norms of a known-gravity ballistic fit with trimming, and their robust scale."""
+    keep = np.ones(len(t), dtype=bool)
+    tau = t - float(np.mean(t))
+    design = np.column_stack([np.ones_like(tau), tau])
+    target = xyz - 0.5 * tau[:, None] ** 2 * g[None]
+    residual = np.zeros(len(t))
+    scale = 0.0
+    for _ in range(5):
+        coefficients, *_ = np.linalg.lstsq(design[keep], target[keep], rcond=None)
+        residual = np.linalg.norm(target - design @ coefficients, axis=1)
+        scale = 1.4826 * float(np.median(residual[keep]))
+        wider = residual <= max(_OUTLIER_SIGMAS * scale, 1e-9)
+        if wider.sum() < _MIN_FIT_POINTS or np.array_equal(wider, keep):
+            break
+        keep = wider
+    return residual, scale

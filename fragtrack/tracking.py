@@ -36,7 +36,7 @@ from scipy.optimize import linear_sum_assignment
 
 from fragtrack.config import TrackingConfig
 from fragtrack.errors import InputError
-from fragtrack.linking import link_tracks
+from fragtrack.linking import demote_outliers, extend_tracks, link_tracks
 from fragtrack.schema import TRACKS, conform, empty
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
@@ -371,4 +371,8 @@ def track_points(
     for frame in range(min(by_frame), max(by_frame) + 1):
         tracker.step(frame, frame / fps, by_frame.get(frame, []))
     tracks = tracker.finish(experiment_id)
-    return link_tracks(tracks, config, gravity_mm_s2=np.asarray(gravity, np.float64), fps=fps)
+    g = np.asarray(gravity, np.float64)
+    tracks = link_tracks(tracks, config, gravity_mm_s2=g, fps=fps)
+    tracks = extend_tracks(tracks, good, config, gravity_mm_s2=g, fps=fps)
+    tracks = link_tracks(tracks, config, gravity_mm_s2=g, fps=fps)
+    return demote_outliers(tracks, config, gravity_mm_s2=g)
