@@ -7,12 +7,13 @@ import shutil
 from pathlib import Path
 
 import pytest
+import trimesh
 
 from fragtrack.cli import main
 from fragtrack.evaluate import detection_counts
 from fragtrack.io.ground_truth import read_ground_truth
 from fragtrack.io.store import ArtifactStore
-from fragtrack.schema import DETECTIONS, TRACKS
+from fragtrack.schema import DETECTIONS, FRAGMENTS, TRACKS
 
 ISSUE_KEYS = {
     "detection": ("precision", "recall"),
@@ -43,9 +44,22 @@ def test_run_in_process_then_evaluate(archive: Path, tmp_path: Path, capsys) -> 
     for experiment in ("exp-000", "exp-001"):
         for table in ("detections", "matches", "points", "tracks"):
             assert (store / experiment / f"{table}.parquet").is_file()
+    fragments = ArtifactStore(str(store)).read_table("exp-000/fragments.parquet", FRAGMENTS)
+    assert len(fragments) >= 1 and set(fragments["status"]) <= {"ok", "single_view", "degenerate",
+                                                               "no_frames", "failed"}  # fmt: skip
+    for row in fragments[fragments["status"] == "ok"].itertuples():
+        # The GLB opens in trimesh as a closed mesh in metres: mm³ × 1e-9 = m³.
+        scene = trimesh.load(store / "exp-000" / row.mesh_file)
+        mesh = next(iter(scene.geometry.values()))
+        assert mesh.is_watertight
+        assert mesh.volume * 1e9 == pytest.approx(row.volume_bound_mm3, rel=1e-6)
+        assert row.volume_lo_mm3 <= row.volume_mm3 <= row.volume_hi_mm3 <= row.volume_bound_hi_mm3
+    assert (store / "exp-000" / "report.md").read_text().startswith("# Experiment exp-000")
     capsys.readouterr()
     assert main(["evaluate", "--store", str(store), "--truth", str(archive), "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
+    # The two-view hull is an upper bound: it holds for every fragment (within the pixel band).
+    assert result["overall"]["shape"]["bound_coverage"] == 1.0
     for section, keys in ISSUE_KEYS.items():
         for key in keys:
             assert key in result["overall"][section], f"{section}.{key}"
