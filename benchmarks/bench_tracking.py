@@ -2,8 +2,10 @@
 
 Synthesizes one experiment (5 fragments, 500 frames, 1024², default ``clean``; or takes an
 existing experiment folder), then times: reading and decoding every frame of both cameras (the
-floor), and segmentation, matching, triangulation, tracking and smoothing
-(:mod:`fragtrack.pipeline` steps). Accuracy against the ground truth: detection recall of the
+floor) in one process and in two (one per camera), the whole
+:func:`fragtrack.pipeline.track_experiment` (cameras segmented in two processes), and then each
+stage alone in this process: segmentation, matching, triangulation, tracking and smoothing.
+Accuracy against the ground truth: detection recall of the
 fragments of ≥ 20 px visible area and precision; per true fragment the number of tracks that
 carry it, the position RMSE against the centre of mass, the jitter (RMS after removing a
 best-fit offset and linear drift), the median centroid offset in % of the equivalent
@@ -17,6 +19,8 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -26,11 +30,20 @@ from fragtrack.config import PipelineConfig, SynthConfig
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.tables import read_table
 from fragtrack.motion import fit_acceleration, smooth_tracks
-from fragtrack.pipeline import background_model, segment_camera
+from fragtrack.pipeline import background_model, segment_camera, track_experiment
 from fragtrack.stereo import match_detections
 from fragtrack.synth.archive import synthesize_archive
 from fragtrack.tracking import track_points
 from fragtrack.triangulation import triangulate_matches
+
+
+def _read_all(folder: str, camera_id: str) -> int:
+    """Read and decode every frame of one camera (the floor, in a child process)."""
+    experiment = open_experiment(folder)
+    source = experiment.frames(camera_id)
+    for frame in experiment.frame_numbers:
+        source.read(frame)
+    return len(experiment.frame_numbers)
 
 
 def _detection_scores(detections: pd.DataFrame, projections: pd.DataFrame) -> dict[str, float]:
@@ -143,6 +156,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"synthesized {folder} in {time.perf_counter() - start:.0f} s")
     else:
         folder = args.archive
+        if not (folder / "experiment.yaml").exists():  # an archive: its first experiment
+            folder = sorted(p.parent for p in folder.glob("*/experiment.yaml"))[0]
     experiment = open_experiment(folder)
     config = PipelineConfig()
     cam_a, cam_b = experiment.rig.cameras[:2]
@@ -153,6 +168,14 @@ def main(argv: list[str] | None = None) -> int:
         for frame in experiment.frame_numbers:
             source.read(frame)
     timings["read frames (floor)"] = time.perf_counter() - start
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=2, mp_context=get_context("spawn")) as pool:
+        list(pool.map(_read_all, [str(folder)] * 2, [cam_a.camera_id, cam_b.camera_id]))
+    timings["read frames, 2 processes (floor)"] = time.perf_counter() - start
+    start = time.perf_counter()
+    result = track_experiment(experiment, config)
+    timings["track_experiment, 2 processes"] = time.perf_counter() - start
+    print(f"  track_experiment: {result.tracks.track_id.nunique()} tracks")
     tables = []
     total = time.perf_counter()
     for camera in (cam_a, cam_b):

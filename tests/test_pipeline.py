@@ -134,3 +134,19 @@ def test_an_unreadable_frame_is_skipped_and_reported(archive, tmp_path):
         rows = result.tracks[result.tracks.track_id == tracks[0]].set_index("frame")
         assert rows.loc[BAD_FRAME, "status"] == "coasted"
         assert len(rows) == N_FRAMES
+
+
+def test_cameras_segmented_in_two_processes_give_the_same_tables(archive, monkeypatch):
+    import pandas as pd
+
+    import fragtrack.pipeline as pipeline
+
+    experiment = open_experiment(archive)
+    serial = track_experiment(experiment, PipelineConfig())
+    # Short experiments stay in-process (a child costs ~1 s); lower the limit to run two.
+    monkeypatch.setattr(pipeline, "PARALLEL_MIN_FRAMES", 1)
+    frames_done = []
+    parallel = track_experiment(experiment, PipelineConfig(), progress=frames_done.append)
+    assert sum(frames_done) == 2 * N_FRAMES
+    pd.testing.assert_frame_equal(parallel.detections, serial.detections)
+    pd.testing.assert_frame_equal(parallel.tracks, serial.tracks)
