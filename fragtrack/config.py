@@ -136,7 +136,7 @@ class TrackingConfig:
     merged_point_sigma_mm: float = 3.0
     """Per-axis std of a point of a merged silhouette (``merged_points: weak``)."""
     outlier_mm: float = 0.25
-    """A measured point farther than this (and 6 robust sigmas) from its track's fitted
+    """A measured point farther than this (and 4 robust sigmas) from its track's fitted
     parabola becomes ``weak`` (:func:`fragtrack.linking.demote_outliers`); 0: off."""
     link_max_gap_frames: int = 250
     """Track segments up to this many frames apart on one ballistic parabola are joined into

@@ -531,7 +531,7 @@ def demote_outliers(
     """Mark measured points far off their track's parabola as ``weak``.
 
     Per track, the ballistic trajectory with known gravity is fitted to the measured raw
-    points with repeated outlier rejection; points farther than ``max(6 σ, outlier_mm)`` from
+    points with repeated outlier rejection; points farther than ``max(4 σ, outlier_mm)`` from
     it (σ the robust residual scale) become ``weak``: a blob of two fragments paired as one
     whole silhouette (the other fragment cut by the border in the other view) gives points
     millimetres off, which no gate catches. Unmodelled drag bends a real trajectory by
@@ -550,7 +550,7 @@ def demote_outliers(
         t = rows["t_s"].to_numpy(np.float64)[measured]
         xyz = rows[_RAW].to_numpy(np.float64)[measured]
         residual, scale = _robust_ballistic(t, xyz, g)
-        far = residual > max(6.0 * scale, config.outlier_mm)
+        far = residual > max(_OUTLIER_SIGMAS * scale, config.outlier_mm)
         status[index[np.flatnonzero(measured)[far]]] = "weak"
     out["status"] = status
     return conform(out, TRACKS)
