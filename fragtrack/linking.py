@@ -287,38 +287,20 @@ def _gap_rows(
         t_mid,
         sigma_floor_mm=floor,
     )
-    coefficients = joint.state.reshape(2, 3)
-    tau = t - t_mid
-    position = _evaluate(coefficients, tau, g)
-    velocity = coefficients[1][None] + tau[:, None] * g[None]
-    block = joint.covariance[np.ix_([0, 3], [0, 3])]
-    position_var = block[0, 0] + 2 * tau * block[0, 1] + tau**2 * block[1, 1]
-    rows = pd.DataFrame(
-        {
-            "experiment_id": a.rows["experiment_id"].iloc[0],
-            "track_id": a.track_id,
-            "frame": frames,
-            "t_s": t,
-            "status": "coasted",
-            "detection_id_a": -1,
-            "detection_id_b": -1,
-            "x_raw_mm": np.nan,
-            "y_raw_mm": np.nan,
-            "z_raw_mm": np.nan,
-            "x_mm": position[:, 0],
-            "y_mm": position[:, 1],
-            "z_mm": position[:, 2],
-            "vx_mm_s": velocity[:, 0],
-            "vy_mm_s": velocity[:, 1],
-            "vz_mm_s": velocity[:, 2],
-            "position_sigma_mm": np.sqrt(position_var),
-            "velocity_sigma_mm_s": np.sqrt(block[1, 1]),
-        }
+    n = len(frames)
+    return _parabola_rows(
+        a.rows["experiment_id"].iloc[0],
+        a.track_id,
+        frames,
+        t,
+        t - t_mid,
+        joint.state,
+        joint.covariance,
+        g,
+        status=np.full(n, "coasted"),
+        detections=(np.full(n, -1), np.full(n, -1)),
+        raw=np.full((n, 3), np.nan),
     )
-    for column in TRACKS.names:
-        if column not in rows:
-            rows[column] = np.nan
-    return conform(rows, TRACKS)
 
 
 def extend_tracks(
@@ -485,44 +467,28 @@ def _extension_rows(
     else:
         frames = np.arange(segment.last_frame + 1, far + 1)
     t = frames / fps
-    coefficients = state.state.reshape(2, 3)
-    tau = t - state.t_ref_s
-    position = _evaluate(coefficients, tau, g)
-    velocity = coefficients[1][None] + tau[:, None] * g[None]
-    block = state.covariance[np.ix_([0, 3], [0, 3])]
-    position_var = block[0, 0] + 2 * tau * block[0, 1] + tau**2 * block[1, 1]
     index = np.array([taken_at.get(int(f), -1) for f in frames])
     hit = index >= 0
     safe = np.where(hit, index, 0)
     raw = points[["x_mm", "y_mm", "z_mm"]].to_numpy(np.float64)[safe]
     raw[~hit] = np.nan
     status = np.where(~hit, "coasted", np.where(weak[safe], "weak", "measured"))
-    rows = pd.DataFrame(
-        {
-            "experiment_id": segment.rows["experiment_id"].iloc[0],
-            "track_id": segment.track_id,
-            "frame": frames,
-            "t_s": t,
-            "status": status,
-            "detection_id_a": np.where(hit, points["detection_id_a"].to_numpy()[safe], -1),
-            "detection_id_b": np.where(hit, points["detection_id_b"].to_numpy()[safe], -1),
-            "x_raw_mm": raw[:, 0],
-            "y_raw_mm": raw[:, 1],
-            "z_raw_mm": raw[:, 2],
-            "x_mm": position[:, 0],
-            "y_mm": position[:, 1],
-            "z_mm": position[:, 2],
-            "vx_mm_s": velocity[:, 0],
-            "vy_mm_s": velocity[:, 1],
-            "vz_mm_s": velocity[:, 2],
-            "position_sigma_mm": np.sqrt(position_var),
-            "velocity_sigma_mm_s": np.sqrt(block[1, 1]),
-        }
+    return _parabola_rows(
+        segment.rows["experiment_id"].iloc[0],
+        segment.track_id,
+        frames,
+        t,
+        t - state.t_ref_s,
+        state.state,
+        state.covariance,
+        g,
+        status=status,
+        detections=(
+            np.where(hit, points["detection_id_a"].to_numpy()[safe], -1),
+            np.where(hit, points["detection_id_b"].to_numpy()[safe], -1),
+        ),
+        raw=raw,
     )
-    for column in TRACKS.names:
-        if column not in rows:
-            rows[column] = np.nan
-    return conform(rows, TRACKS)
 
 
 def demote_outliers(
@@ -573,3 +539,55 @@ def _robust_ballistic(t: np.ndarray, xyz: np.ndarray, g: np.ndarray) -> tuple[np
             break
         keep = wider
     return residual, scale
+
+
+def _parabola_rows(
+    experiment_id: str,
+    track_id: int,
+    frames: np.ndarray,
+    t: np.ndarray,
+    tau: np.ndarray,
+    state: np.ndarray,
+    covariance: np.ndarray,
+    g: np.ndarray,
+    *,
+    status: np.ndarray,
+    detections: tuple[np.ndarray, np.ndarray],
+    raw: np.ndarray,
+) -> pd.DataFrame:
+    """TRACKS rows of one track on a fitted parabola: position, velocity and their sigmas.
+
+    ``state`` is the fit's ``[x0, v0]`` (6,) at ``tau = 0`` and ``covariance`` its (6, 6)
+    covariance; ``tau`` is each row's time from that reference.
+    """
+    coefficients = state.reshape(2, 3)
+    position = _evaluate(coefficients, tau, g)
+    velocity = coefficients[1][None] + tau[:, None] * g[None]
+    block = covariance[np.ix_([0, 3], [0, 3])]
+    position_var = block[0, 0] + 2 * tau * block[0, 1] + tau**2 * block[1, 1]
+    rows = pd.DataFrame(
+        {
+            "experiment_id": experiment_id,
+            "track_id": track_id,
+            "frame": frames,
+            "t_s": t,
+            "status": status,
+            "detection_id_a": detections[0],
+            "detection_id_b": detections[1],
+            "x_raw_mm": raw[:, 0],
+            "y_raw_mm": raw[:, 1],
+            "z_raw_mm": raw[:, 2],
+            "x_mm": position[:, 0],
+            "y_mm": position[:, 1],
+            "z_mm": position[:, 2],
+            "vx_mm_s": velocity[:, 0],
+            "vy_mm_s": velocity[:, 1],
+            "vz_mm_s": velocity[:, 2],
+            "position_sigma_mm": np.sqrt(position_var),
+            "velocity_sigma_mm_s": np.sqrt(block[1, 1]),
+        }
+    )
+    for column in TRACKS.names:
+        if column not in rows:
+            rows[column] = np.nan
+    return conform(rows, TRACKS)
