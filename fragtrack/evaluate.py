@@ -72,6 +72,11 @@ def counted_truth(projections: pd.DataFrame, min_area_px: float) -> pd.DataFrame
     return projections[keep]
 
 
+def _pairwise_px(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, M) distances between (N, 2) and (M, 2) pixel positions."""
+    return np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])
+
+
 def _gate_px(area_px: np.ndarray) -> np.ndarray:
     return np.maximum(3.0, 0.5 * np.sqrt(np.maximum(area_px, 0.0)))
 
@@ -112,9 +117,7 @@ def detection_counts(
             matched = np.zeros(len(rows), dtype=bool)
             if true_rows is not None:
                 truv = true_rows[["u_px", "v_px"]].to_numpy(np.float64)
-                distance = np.hypot(
-                    uv[:, None, 0] - truv[None, :, 0], uv[:, None, 1] - truv[None, :, 1]
-                )
+                distance = _pairwise_px(uv, truv)
                 allowed = distance <= _gate_px(true_rows["area_px"].to_numpy())[None, :]
                 cost = np.where(allowed, distance, 1e9)
                 rows_i, cols_i = linear_sum_assignment(cost)
@@ -125,9 +128,7 @@ def detection_counts(
             other = by_frame_uncounted.get(frame)
             if other is not None:
                 ouv = other[["u_px", "v_px"]].to_numpy(np.float64)
-                distance = np.hypot(
-                    uv[:, None, 0] - ouv[None, :, 0], uv[:, None, 1] - ouv[None, :, 1]
-                )
+                distance = _pairwise_px(uv, ouv)
                 near = distance <= _gate_px(np.maximum(other["full_area_px"].to_numpy(), 1.0))
                 ignore = ~matched & near.any(axis=1)
             counted_detections += int((~ignore).sum())

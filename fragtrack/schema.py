@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import pandas as pd
 
 from fragtrack.errors import SchemaError
@@ -314,16 +313,3 @@ ALL_SCHEMAS: dict[str, TableSchema] = {
         FRAGMENTS,
     )
 }
-
-
-def register(schema: TableSchema) -> TableSchema:
-    """Add a schema to :data:`ALL_SCHEMAS` (stages call this for their own tables)."""
-    ALL_SCHEMAS[schema.name] = schema
-    return schema
-
-
-def is_integer_dtype(dtype: str) -> bool:
-    """True for the integer dtypes of a schema (``int64``, …)."""
-    if dtype in ("string", "object"):
-        return False
-    return bool(np.issubdtype(np.dtype(dtype), np.integer))
