@@ -6,16 +6,28 @@ track's smoothed position, builds the hull (:func:`fragtrack.shape.hull.fragment
 estimates the volume (:func:`fragtrack.shape.volume.estimate_volume`) and fills one row of the
 :data:`fragtrack.schema.FRAGMENTS` table.
 
-A contour is used only where the detection belongs to this fragment alone: rows whose stereo
-match was ambiguous or split from a merged blob, and detections that several tracks share in
-the same frame, are left out (an occluded or merged silhouette would cut the hull wrongly).
+A contour is used only where the silhouette is whole in both views and belongs to this
+fragment alone (an occluded, merged or partial silhouette would cut the hull below the true
+volume). A frame is left out when, in either camera:
+
+- the stereo match was ambiguous or split from a merged blob (``match_status``);
+- several tracks share the detection in that frame;
+- the detection touches the image border (``touches_border``);
+- its region overlaps, lies inside, contains or comes within ``contact_px`` of another
+  detection's in the same image: a fragment split by segmentation, a bright spot inside
+  another fragment's silhouette, or two fragments in contact, whose outline is then not the
+  fragment's own.
+
+The hull (:func:`fragtrack.shape.hull.screen_frames`) then also leaves out frames whose
+silhouette area is inconsistent with the track's other frames.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 import pandas as pd
 import trimesh
@@ -48,13 +60,17 @@ class FragmentInputs:
     speed_mm_s : float
         Mean smoothed speed over the measured frames (NaN when unknown).
     excluded_frames : int
-        Measured frames left out because a contour was shared or ambiguous.
+        Measured frames left out because a silhouette was not whole (see the module docstring).
+    exclusions : mapping of str to int
+        Left-out frames per reason (``"match"``, ``"shared"``, ``"border"``, ``"contact"``);
+        a frame counts once, for the first reason found.
     """
 
     contours_by_frame: Mapping[int, Mapping[str, np.ndarray]]
     positions_mm: Mapping[int, np.ndarray]
     speed_mm_s: float
     excluded_frames: int
+    exclusions: Mapping[str, int] = field(default_factory=dict)
 
 
 def _exclusive_detections(tracks: pd.DataFrame, column: str) -> set[tuple[int, int]]:
@@ -63,12 +79,51 @@ def _exclusive_detections(tracks: pd.DataFrame, column: str) -> set[tuple[int, i
     return {(int(f), int(d)) for (f, d), n in used.items() if n == 1}
 
 
+def _region(contour: np.ndarray, origin: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Boolean (H, W) mask of a contour's interior on a canvas whose (0, 0) is ``origin``."""
+    mask = np.zeros(shape, dtype=np.uint8)
+    if len(contour) >= 3:
+        cv2.fillPoly(mask, [np.round(contour - origin).astype(np.int32)], 1)
+    return mask.astype(bool)
+
+
+def in_contact(contour: np.ndarray, other: np.ndarray, contact_px: float) -> bool:
+    """Whether two contours' regions overlap, nest, or come within ``contact_px`` (pixels).
+
+    Parameters
+    ----------
+    contour, other : (N, 2), (M, 2) ndarray
+        Contours ``(u, v)`` in the same image.
+    contact_px : float
+        Gap (≥ 0) below which two regions count as touching.
+    """
+    if len(contour) < 3 or len(other) < 3:
+        return False
+    reach = int(np.ceil(contact_px)) + 1
+    low = np.maximum(contour.min(axis=0), other.min(axis=0)) - reach
+    high = np.minimum(contour.max(axis=0), other.max(axis=0)) + reach
+    if np.any(high < low):
+        return False  # bounding boxes apart by more than the contact distance
+    origin = np.floor(np.minimum(contour.min(axis=0), other.min(axis=0))) - reach
+    top = np.ceil(np.maximum(contour.max(axis=0), other.max(axis=0))) + reach
+    shape = (int(top[1] - origin[1]) + 1, int(top[0] - origin[0]) + 1)
+    mine = _region(contour, origin, shape)
+    theirs = _region(other, origin, shape)
+    if contact_px > 0:
+        size = 2 * int(np.ceil(contact_px)) + 1
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+        mine = cv2.dilate(mine.astype(np.uint8), kernel).astype(bool)
+    return bool(np.any(mine & theirs))
+
+
 def fragment_inputs(
     track_id: int,
     tracks: pd.DataFrame,
     detections: pd.DataFrame,
     points: pd.DataFrame,
     camera_ids: tuple[str, str],
+    *,
+    contact_px: float = 1.0,
 ) -> FragmentInputs:
     """Gather the contours and positions of one track (see the module docstring).
 
@@ -80,7 +135,12 @@ def fragment_inputs(
         The experiment's TRACKS, DETECTIONS and POINTS tables.
     camera_ids : (str, str)
         Camera a and camera b of the stereo pair (``detection_id_a`` / ``_b``).
+    contact_px : float
+        A detection whose region comes this close (pixels) to another detection's in the same
+        image, or overlaps it, is not a whole silhouette.
     """
+    if not np.isfinite(contact_px) or contact_px < 0:
+        raise InputError(f"is {contact_px}", field="contact_px", expected="≥ 0 pixels")
     rows = tracks[tracks["track_id"] == track_id]
     if rows.empty:
         raise InputError(f"no track {track_id}", field="track_id", expected="a track of the table")
@@ -93,33 +153,53 @@ def fragment_inputs(
         (int(p.frame), int(p.detection_id_a), int(p.detection_id_b)): str(p.match_status)
         for p in points[["frame", "detection_id_a", "detection_id_b", "match_status"]].itertuples()
     }
-    contour_of = {
-        (str(d.camera_id), int(d.frame), int(d.detection_id)): d.contour_uv_px
-        for d in detections[["camera_id", "frame", "detection_id", "contour_uv_px"]].itertuples()
-        if d.camera_id in camera_ids
-    }
+    columns = ["camera_id", "frame", "detection_id", "contour_uv_px", "touches_border"]
+    frames_of_track = set(measured["frame"].astype(int))
+    in_frames = detections[
+        detections["camera_id"].isin(camera_ids) & detections["frame"].isin(frames_of_track)
+    ]
+    contour_of: dict[tuple[str, int, int], np.ndarray] = {}
+    on_border: set[tuple[str, int, int]] = set()
+    neighbours: dict[tuple[str, int], list[int]] = {}
+    for d in in_frames[columns].itertuples():
+        key = (str(d.camera_id), int(d.frame), int(d.detection_id))
+        contour_of[key] = contour_from_flat(d.contour_uv_px)
+        if bool(d.touches_border):
+            on_border.add(key)
+        neighbours.setdefault(key[:2], []).append(key[2])
+
+    def touches_another(key: tuple[str, int, int]) -> bool:
+        contour = contour_of[key]
+        return any(
+            in_contact(contour, contour_of[(key[0], key[1], other)], contact_px)
+            for other in neighbours.get(key[:2], [])
+            if other != key[2]
+        )
+
+    exclusions = {"match": 0, "shared": 0, "border": 0, "contact": 0}
     positions_source = rows[_SMOOTH].to_numpy(np.float64)
     fallback = rows[_FILTERED].to_numpy(np.float64)
     positions_all = np.where(np.isfinite(positions_source), positions_source, fallback)
     positions = {int(frame): positions_all[i] for i, frame in enumerate(rows["frame"].to_numpy())}
     contours: dict[int, dict[str, np.ndarray]] = {}
-    excluded = 0
     for row in measured.itertuples():
         frame, det_a, det_b = int(row.frame), int(row.detection_id_a), int(row.detection_id_b)
-        status = match_status.get((frame, det_a, det_b), "matched")
-        if status != "matched" or (frame, det_a) not in exclusive["a"]:
-            excluded += 1
+        keys = [(cid, frame, det) for cid, det in zip(camera_ids, (det_a, det_b), strict=True)]
+        present = [key for key in keys if key[2] >= 0 and key in contour_of]
+        if match_status.get((frame, det_a, det_b), "matched") != "matched":
+            reason = "match"
+        elif (frame, det_a) not in exclusive["a"] or (frame, det_b) not in exclusive["b"]:
+            reason = "shared"
+        elif any(key in on_border for key in present):
+            reason = "border"
+        elif any(touches_another(key) for key in present):
+            reason = "contact"
+        else:
+            reason = ""
+        if reason:
+            exclusions[reason] += 1
             continue
-        if (frame, det_b) not in exclusive["b"]:
-            excluded += 1
-            continue
-        views = {}
-        for camera_id, det in zip(camera_ids, (det_a, det_b), strict=True):
-            flat = contour_of.get((camera_id, frame, det))
-            if flat is not None:
-                contour = contour_from_flat(flat)
-                if len(contour) >= 3:
-                    views[camera_id] = contour
+        views = {key[0]: contour_of[key] for key in present if len(contour_of[key]) >= 3}
         if views:
             contours[frame] = views
     velocity = measured[_VELOCITY].to_numpy(np.float64)
@@ -129,7 +209,8 @@ def fragment_inputs(
         contours_by_frame=contours,
         positions_mm=positions,
         speed_mm_s=float(np.mean(speeds)) if len(speeds) else float("nan"),
-        excluded_frames=excluded,
+        excluded_frames=sum(exclusions.values()),
+        exclusions=exclusions,
     )
 
 
