@@ -1,4 +1,4 @@
-"""Fragment shapes: fracture-like convex cells and non-convex rocks, as closed meshes.
+"""Fragment shapes: fracture-like convex cells, non-convex rocks and boxes, as closed meshes.
 
 Every shape is returned in its *object frame*: origin at the centre of mass (uniform density),
 millimetres. Its volume is that of the closed triangle mesh (divergence theorem, exact for the
@@ -8,6 +8,8 @@ polyhedron), after rescaling it to the drawn target volume.
   clipped to the block: a convex polyhedron with 6–20 flat facets, like a fracture fragment.
 - :func:`rock`: an icosphere whose radius is modulated by smooth random noise (a star-shaped,
   non-convex surface), stretched to an ellipsoid: a rounded, dented rock.
+- :func:`box`: a cuboid, its edges along the object axes, with 0–4 corners or edges cut off
+  by planes: a sawn specimen, a spalled slab, a prismatic stone with broken corners.
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from fragtrack.errors import GeometryError, InputError
 
-SHAPE_KINDS = ("voronoi_cell", "rock")
+SHAPE_KINDS = ("voronoi_cell", "rock", "box")
+RANDOM_KINDS = ("voronoi_cell", "rock")
+"""What :func:`random_shape` draws from when no kind is given (experiments' fragments)."""
 _MIN_CONCAVITY = 0.03
 """A rock's convex hull exceeds its volume by at least this fraction (it is clearly non-convex)."""
 
@@ -194,6 +198,53 @@ def rock(rng: np.random.Generator, volume_mm3: float, *, subdivisions: int = 4) 
     raise GeometryError("could not draw a non-convex rock in 20 tries")
 
 
+def box(rng: np.random.Generator, volume_mm3: float, *, cuts: int | None = None) -> Shape:
+    """A box-like fragment with the given volume, its edges along the object axes.
+
+    Sides 1 : 0.5–1 : 0.3–0.9 (longest along x, shortest along z); ``cuts`` planes each cut
+    off a corner (normal near the corner's diagonal, perturbed, like a broken corner) or an
+    edge (a chamfer), removing a depth of 5–30 % of the shortest side. The object frame is not
+    turned (unlike :func:`voronoi_cell`), so that callers can align the faces with cameras.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+    volume_mm3 : float
+        Target volume.
+    cuts : int, optional
+        Number of cut corners/edges; default 0 (40 %) or 1–4.
+
+    Returns
+    -------
+    Shape
+        Kind ``"box"``, flat-shaded.
+    """
+    _check_volume(volume_mm3)
+    if cuts is None:
+        cuts = 0 if rng.uniform() < 0.4 else int(rng.integers(1, 5))
+    if cuts < 0:
+        raise InputError(f"is {cuts}", field="cuts", expected="≥ 0")
+    half = np.array([1.0, rng.uniform(0.5, 1.0), rng.uniform(0.3, 0.9)]) / 2.0
+    half[2] = min(half[2], half[1])
+    eye = np.eye(3)
+    # a·x + b ≤ 0 per row (scipy's convention): the six faces |x_i| ≤ half_i, then the cuts
+    rows = [np.concatenate([sign * eye[i], [-half[i]]]) for i in range(3) for sign in (1, -1)]
+    for _ in range(cuts):
+        signs = rng.choice([-1.0, 1.0], size=3)
+        if rng.uniform() < 0.4:  # an edge: the corner's direction without one axis
+            signs[int(rng.integers(3))] = 0.0
+        normal = signs * (1.0 + rng.uniform(-0.3, 0.3, size=3))
+        normal /= np.linalg.norm(normal)
+        depth = rng.uniform(0.05, 0.3) * 2.0 * half.min()
+        corner = signs * half
+        rows.append(np.concatenate([normal, [depth - normal @ corner]]))
+    vertices = HalfspaceIntersection(np.array(rows), np.zeros(3)).intersections
+    hull = ConvexHull(vertices)
+    mesh = trimesh.Trimesh(vertices=hull.points, faces=hull.simplices, process=True)
+    mesh = trimesh.convex.convex_hull(mesh)
+    return _finish("box", mesh, volume_mm3, smooth=False)
+
+
 def sphere(radius_mm: float, *, subdivisions: int = 5) -> Shape:
     """A sphere (icosphere of ``subdivisions``), for tests and targets, at the origin.
 
@@ -217,7 +268,8 @@ def sphere(radius_mm: float, *, subdivisions: int = 5) -> Shape:
 def random_shape(
     rng: np.random.Generator, volume_range_mm3: tuple[float, float], kind: str | None = None
 ) -> Shape:
-    """A cell or a rock (equally likely unless ``kind`` is given), volume log-uniform in range."""
+    """A shape of ``kind`` (default: a cell or a rock, equally likely), volume log-uniform in
+    range."""
     low, high = volume_range_mm3
     if not 0 < low <= high:
         raise InputError(
@@ -225,9 +277,11 @@ def random_shape(
         )
     volume = float(np.exp(rng.uniform(np.log(low), np.log(high))))
     if kind is None:
-        kind = SHAPE_KINDS[int(rng.integers(len(SHAPE_KINDS)))]
+        kind = RANDOM_KINDS[int(rng.integers(len(RANDOM_KINDS)))]
     if kind == "voronoi_cell":
         return voronoi_cell(rng, volume)
     if kind == "rock":
         return rock(rng, volume)
+    if kind == "box":
+        return box(rng, volume)
     raise InputError(f"is {kind!r}", field="kind", expected=str(list(SHAPE_KINDS)))
