@@ -1,13 +1,14 @@
 """One experiment as a Prefect flow: its steps as cached, retried, recorded tasks.
 
 Each step is a plain function (:mod:`tasks.steps` says the contract) submitted with
-:func:`tasks.steps.submit_step`. Today the flow validates the experiment, then tracks it
-(:mod:`tasks.track`, i.e. ``fragtrack.pipeline.track_experiment``: segmentation, matching,
-triangulation, tracking and smoothing in one task). The steps still to come (segmentation
-mapped over camera × frame chunk, reconstruction mapped over fragments with
-:func:`tasks.steps.map_fragments`, export, report) are submitted after it as they land, each
-with the output digests of the steps it reads (their references' ``outputs``) as its input
-digests.
+:func:`tasks.steps.submit_step`, each with the output digests of the steps it reads (their
+references' ``outputs``) as its input digests. The flow validates the experiment, builds a
+background model per camera, maps segmentation over (camera, frame chunk)
+(:mod:`tasks.segment`, a progress artifact advancing per finished chunk), tracks the
+experiment from the stored chunks (:mod:`tasks.track`: matching, triangulation, tracking,
+smoothing), maps reconstruction over the fragments (:mod:`tasks.shape`) and exports the
+fragments table and report. The in-process path (``fragtrack run --in-process``) calls the
+same library functions (:mod:`fragtrack.pipeline`).
 """
 
 from __future__ import annotations
@@ -18,9 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from prefect import flow
+from prefect.futures import as_completed
 
 from fragtrack.config import OrchestrationConfig, PipelineConfig, config_from_dict
 from fragtrack.errors import ArchiveError, FragtrackError, StoreError
+from fragtrack.io.archive import open_experiment
 from fragtrack.io.experiment_spec import EXPERIMENT_FILE
 from fragtrack.io.manifest import (
     cache_key,
@@ -34,7 +37,16 @@ from fragtrack.io.manifest import (
 )
 from fragtrack.io.store import ArtifactStore, check_experiment_id
 from fragtrack.io.yamlfile import read_yaml_mapping
-from tasks.artifacts import artifact_key, publish_experiment
+from tasks.artifacts import Progress, artifact_key, publish_experiment
+from tasks.segment import (
+    background_digest,
+    background_stage,
+    background_step,
+    frames_digest,
+    plan_chunks,
+    segment_chunk_step,
+    segmentation_config,
+)
 from tasks.shape import EXPORT_STAGE as EXPORT
 from tasks.shape import STAGE as SHAPE
 from tasks.shape import export_step, shape_config, shape_fragment_step, track_ids
@@ -48,6 +60,8 @@ RUN_STAGE = "run"
 """The manifest entry of a whole experiment run (its key covers every step)."""
 STEP_FUNCTIONS: tuple[Any, ...] = (
     validate_experiment,
+    background_step,
+    segment_chunk_step,
     track_step,
     shape_fragment_step,
     export_step,
@@ -180,6 +194,78 @@ def _shape_fragments(
     return gather_fragments(futures)
 
 
+def _segment(
+    store: ArtifactStore,
+    experiment_dir: str,
+    experiment_id: str,
+    settings: PipelineConfig,
+    summary: dict[str, str],
+) -> tuple[list[list[Any]], dict[str, str]]:
+    """Background per camera, then one segmentation task per (camera, chunk), all at once.
+
+    Returns the chunks as ``[camera_id, index]`` (camera A's first, in frame order) and the
+    output digests of every chunk; raises the first chunk's error when one failed (after all
+    of them finished, so that a rerun recomputes only the failed ones).
+    """
+    experiment = open_experiment(experiment_dir)
+    mode = settings.orchestration.digest_mode
+    config = segmentation_config(settings)
+    common = {"experiment_dir": experiment_dir, "experiment_id": experiment_id, "config": config}
+    plans = plan_chunks(experiment, settings.orchestration.frame_chunk)
+    backgrounds = {
+        camera_id: submit_step(
+            background_step,
+            stage=background_stage(camera_id),
+            store=store,
+            experiment_id=experiment_id,
+            config=config,
+            input_digests={
+                **summary,
+                "frames": background_digest(experiment, camera_id, settings.segmentation, mode),
+            },
+            source=experiment_dir,
+            inputs={**common, "camera_id": camera_id},
+            orchestration=settings.orchestration,
+        )
+        for camera_id in dict.fromkeys(plan.camera_id for plan in plans)
+    }
+    models = {camera_id: future.result()["outputs"] for camera_id, future in backgrounds.items()}
+    progress = Progress(
+        artifact_key("segmentation", experiment_id),
+        len(plans),
+        f"frame chunks segmented of {experiment_id}",
+    )
+    futures = [
+        submit_step(
+            segment_chunk_step,
+            stage=plan.stage,
+            store=store,
+            experiment_id=experiment_id,
+            config=config,
+            input_digests={
+                **summary,
+                **models[plan.camera_id],
+                "frames": frames_digest(experiment, plan.camera_id, plan.frames, mode=mode),
+            },
+            source=experiment_dir,
+            inputs={
+                **common,
+                "camera_id": plan.camera_id,
+                "index": plan.index,
+                "frames": list(plan.frames),
+            },
+            orchestration=settings.orchestration,
+        )
+        for plan in plans
+    ]
+    for _ in as_completed(futures):
+        progress.advance()
+    digests: dict[str, str] = {}
+    for future in futures:
+        digests.update(future.result()["outputs"])  # raises the error of a failed chunk
+    return [[plan.camera_id, plan.index] for plan in plans], digests
+
+
 @flow(name="fragtrack-experiment", flow_run_name="experiment-{experiment_id}")
 def experiment_flow(
     experiment_dir: str,
@@ -239,20 +325,23 @@ def experiment_flow(
                 orchestration=settings.orchestration,
             )
             references[VALIDATE] = validated.result()
+            summary = references[VALIDATE]["outputs"]
+            chunks, chunk_digests = _segment(
+                store, experiment_dir, experiment_id, settings, summary
+            )
             tracked = submit_step(
                 track_step,
                 stage=TRACK,
                 store=store,
                 experiment_id=experiment_id,
                 config=tracking_config(settings),
-                input_digests={**digests, **references[VALIDATE]["outputs"]},
+                input_digests={**summary, **chunk_digests},
                 source=experiment_dir,
                 inputs={
                     "experiment_dir": experiment_dir,
                     "experiment_id": experiment_id,
                     "config": tracking_config(settings),
-                    "chunk_size": settings.orchestration.frame_chunk,
-                    "progress_key": artifact_key("segmentation", experiment_id),
+                    "chunks": chunks,
                 },
                 orchestration=settings.orchestration,
             )

@@ -14,7 +14,7 @@ every such problem, frames without detections, one-view and ambiguous detections
 from __future__ import annotations
 
 import multiprocessing
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
@@ -27,6 +27,7 @@ from fragtrack.io.archive import Experiment, open_experiment
 from fragtrack.io.frames import FrameSource
 from fragtrack.io.store import ArtifactStore
 from fragtrack.motion import smooth_tracks
+from fragtrack.records import Camera
 from fragtrack.schema import DETECTIONS, MATCHES, POINTS, TRACKS, empty
 from fragtrack.segmentation import BackgroundModel, build_background, segment_frames
 from fragtrack.stereo import match_detections
@@ -55,19 +56,36 @@ class TrackingResult:
     problems: tuple[str, ...]
 
 
+def background_source(
+    experiment: Experiment, camera_id: str, config: SegmentationConfig
+) -> tuple[FrameSource, list[int]]:
+    """The frames one camera's background is built from: its background frames, else the
+    first ``config.background_frames`` frames of the range. Returns the source and numbers."""
+    source = experiment.background_frames(camera_id)
+    if source is not None:
+        return source, list(source.frame_numbers)
+    frames_source = experiment.frames(camera_id)
+    first = experiment.frame_range[0]
+    last = min(first + config.background_frames - 1, frames_source.last_frame)
+    return frames_source, list(range(first, last + 1))
+
+
 def background_model(
     experiment: Experiment, camera_id: str, config: SegmentationConfig
 ) -> BackgroundModel:
     """Background of one camera: its background frames, else the first frames of the range."""
-    source = experiment.background_frames(camera_id)
-    frames_source = experiment.frames(camera_id)
-    if source is not None:
-        stack = source.read_many(source.frame_numbers)
-    else:
-        first = experiment.frame_range[0]
-        last = min(first + config.background_frames - 1, frames_source.last_frame)
-        stack = frames_source.read_many(range(first, last + 1))
-    return build_background(stack, bit_depth=frames_source.bit_depth)
+    source, numbers = background_source(experiment, camera_id, config)
+    stack = source.read_many(numbers)
+    return build_background(stack, bit_depth=experiment.frames(camera_id).bit_depth)
+
+
+def frame_chunks(frame_numbers: Sequence[int], chunk_size: int) -> list[list[int]]:
+    """``frame_numbers`` cut into consecutive chunks of ``chunk_size`` (the last may be
+    shorter): the unit of segmentation work, in-process and as Prefect tasks."""
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise InputError(f"is {chunk_size!r}", field="chunk_size", expected="an integer ≥ 1")
+    numbers = list(frame_numbers)
+    return [numbers[start : start + chunk_size] for start in range(0, len(numbers), chunk_size)]
 
 
 def _read_chunk(
@@ -85,6 +103,65 @@ def _read_chunk(
     return np.stack(frames), kept
 
 
+def segment_chunk(
+    experiment: Experiment,
+    camera_id: str,
+    numbers: Sequence[int],
+    model: BackgroundModel,
+    config: SegmentationConfig,
+) -> tuple[pd.DataFrame, dict[int, str]]:
+    """Detections of one camera in one chunk of frames.
+
+    Parameters
+    ----------
+    experiment : Experiment
+    camera_id : str
+    numbers : sequence of int
+        The chunk's frame numbers (:func:`frame_chunks`).
+    model : BackgroundModel
+        The camera's background (:func:`background_model`).
+    config : SegmentationConfig
+
+    Returns
+    -------
+    detections : pandas.DataFrame
+        The :data:`~fragtrack.schema.DETECTIONS` rows of these frames.
+    skipped : dict of int to str
+        Frame number → why it could not be read (such frames are left out).
+    """
+    skipped: dict[int, str] = {}
+    frames, kept = _read_chunk(experiment.frames(camera_id), list(numbers), skipped)
+    detections = segment_frames(
+        frames,
+        np.asarray(kept, dtype=np.int64),
+        model,
+        config,
+        camera_id=camera_id,
+        experiment_id=experiment.experiment_id,
+        fps=experiment.fps,
+    )
+    return detections, skipped
+
+
+def skipped_problems(camera_id: str, skipped: Mapping[int, str]) -> list[str]:
+    """The problem lines of one camera's unreadable frames (few listed, many summarized)."""
+    problems = [f"camera {camera_id}: frame {n} skipped: {why}" for n, why in skipped.items()]
+    if len(problems) > _MAX_LISTED:
+        listed = ", ".join(str(n) for n in list(skipped)[:_MAX_LISTED])
+        problems = [
+            f"camera {camera_id}: {len(skipped)} frames skipped ({listed}, …); the first: "
+            f"{next(iter(skipped.values()))}"
+        ]
+    return problems
+
+
+def concat_detections(tables: Sequence[pd.DataFrame]) -> pd.DataFrame:
+    """Detection tables one after the other (empty ones dropped; none gives the schema's
+    empty table)."""
+    kept = [table for table in tables if len(table)]
+    return pd.concat(kept, ignore_index=True) if kept else empty(DETECTIONS)
+
+
 def segment_camera(
     experiment: Experiment,
     camera_id: str,
@@ -94,7 +171,8 @@ def segment_camera(
     chunk_size: int = DEFAULT_CHUNK,
     progress: Progress | None = None,
 ) -> tuple[pd.DataFrame, list[str]]:
-    """Detections of one camera over the experiment's frame range, chunk by chunk.
+    """Detections of one camera over the experiment's frame range, chunk by chunk
+    (:func:`segment_chunk` on each of :func:`frame_chunks`).
 
     Returns
     -------
@@ -103,38 +181,17 @@ def segment_camera(
     problems : list of str
         One line per frame that could not be read (and was skipped).
     """
-    if chunk_size < 1:
-        raise InputError(f"is {chunk_size}", field="chunk_size", expected="≥ 1")
+    chunks = frame_chunks(experiment.frame_numbers, chunk_size)
     model = model or background_model(experiment, camera_id, config)
-    source = experiment.frames(camera_id)
     skipped: dict[int, str] = {}
     tables = []
-    numbers = list(experiment.frame_numbers)
-    for start in range(0, len(numbers), chunk_size):
-        frames, kept = _read_chunk(source, numbers[start : start + chunk_size], skipped)
-        tables.append(
-            segment_frames(
-                frames,
-                np.asarray(kept, dtype=np.int64),
-                model,
-                config,
-                camera_id=camera_id,
-                experiment_id=experiment.experiment_id,
-                fps=experiment.fps,
-            )
-        )
+    for numbers in chunks:
+        detections, lost = segment_chunk(experiment, camera_id, numbers, model, config)
+        tables.append(detections)
+        skipped.update(lost)
         if progress is not None:
-            progress(len(numbers[start : start + chunk_size]))
-    tables = [table for table in tables if len(table)]
-    detections = pd.concat(tables, ignore_index=True) if tables else empty(DETECTIONS)
-    problems = [f"camera {camera_id}: frame {n} skipped: {why}" for n, why in skipped.items()]
-    if len(problems) > _MAX_LISTED:
-        listed = ", ".join(str(n) for n in list(skipped)[:_MAX_LISTED])
-        problems = [
-            f"camera {camera_id}: {len(skipped)} frames skipped ({listed}, …); the first: "
-            f"{next(iter(skipped.values()))}"
-        ]
-    return detections, problems
+            progress(len(numbers))
+    return concat_detections(tables), skipped_problems(camera_id, skipped)
 
 
 def _summarize(
@@ -209,31 +266,8 @@ def _segment_cameras(
     return results
 
 
-def track_experiment(
-    experiment: Experiment,
-    config: PipelineConfig,
-    *,
-    chunk_size: int = DEFAULT_CHUNK,
-    progress: Progress | None = None,
-) -> TrackingResult:
-    """Run segmentation, matching, triangulation, tracking and smoothing on one experiment.
-
-    Parameters
-    ----------
-    experiment : Experiment
-        From :func:`fragtrack.io.archive.open_experiment`, with a rig of two cameras (the first
-        two cameras are used).
-    config : PipelineConfig
-    chunk_size : int
-        Frames per segmentation call.
-    progress : callable, optional
-        Receives the number of frames segmented, per chunk and camera (per camera when the
-        cameras are segmented in child processes, ``segmentation.camera_processes`` > 1).
-
-    Returns
-    -------
-    TrackingResult
-    """
+def tracking_cameras(experiment: Experiment) -> tuple[Camera, Camera]:
+    """The two cameras the experiment is tracked with (the first two of its rig)."""
     if experiment.rig is None or len(experiment.rig.cameras) < 2:
         raise InputError(
             "needs a calibrated rig of two cameras",
@@ -242,15 +276,33 @@ def track_experiment(
             expected="two cameras with calibration files",
         )
     cam_a, cam_b = experiment.rig.cameras[:2]
-    problems: list[str] = []
-    tables = []
-    for detections, lines in _segment_cameras(
-        experiment, [cam_a.camera_id, cam_b.camera_id], config, chunk_size, progress
-    ):
-        tables.append(detections)
-        problems.extend(lines)
-    tables = [table for table in tables if len(table)]
-    detections = pd.concat(tables, ignore_index=True) if tables else empty(DETECTIONS)
+    return cam_a, cam_b
+
+
+def track_detections(
+    experiment: Experiment,
+    detections: pd.DataFrame,
+    config: PipelineConfig,
+    problems: Sequence[str] = (),
+) -> TrackingResult:
+    """Match, triangulate, track and smooth the detections of both cameras.
+
+    Parameters
+    ----------
+    experiment : Experiment
+        With a rig of two cameras (:func:`tracking_cameras`).
+    detections : pandas.DataFrame
+        The :data:`~fragtrack.schema.DETECTIONS` rows of both cameras (camera A's first).
+    config : PipelineConfig
+    problems : sequence of str
+        Problems met before (unreadable frames); the result lists them first.
+
+    Returns
+    -------
+    TrackingResult
+    """
+    cam_a, cam_b = tracking_cameras(experiment)
+    found = list(problems)
     if len(detections):
         matches = match_detections(
             detections, cam_a, cam_b, config.stereo, experiment_id=experiment.experiment_id
@@ -273,17 +325,57 @@ def track_experiment(
         tracks = empty(TRACKS)
     if len(tracks):
         tracks = smooth_tracks(tracks, config.motion)
-    problems.extend(_summarize(experiment, detections, matches, points))
+    found.extend(_summarize(experiment, detections, matches, points))
     if len(tracks) == 0:
-        problems.append("no fragment was tracked")
+        found.append("no fragment was tracked")
     return TrackingResult(
         experiment_id=experiment.experiment_id,
         detections=detections,
         matches=matches,
         points=points,
         tracks=tracks,
-        problems=tuple(problems),
+        problems=tuple(found),
     )
+
+
+def track_experiment(
+    experiment: Experiment,
+    config: PipelineConfig,
+    *,
+    chunk_size: int = DEFAULT_CHUNK,
+    progress: Progress | None = None,
+) -> TrackingResult:
+    """Run segmentation, matching, triangulation, tracking and smoothing on one experiment.
+
+    Segmentation runs :func:`segment_camera` per camera (one process per camera for long
+    experiments), then :func:`track_detections`; the Prefect flow runs the same pieces as
+    tasks (a segmentation task per camera and chunk).
+
+    Parameters
+    ----------
+    experiment : Experiment
+        From :func:`fragtrack.io.archive.open_experiment`, with a rig of two cameras (the first
+        two cameras are used).
+    config : PipelineConfig
+    chunk_size : int
+        Frames per segmentation call.
+    progress : callable, optional
+        Receives the number of frames segmented, per chunk and camera (per camera when the
+        cameras are segmented in child processes, ``segmentation.camera_processes`` > 1).
+
+    Returns
+    -------
+    TrackingResult
+    """
+    cam_a, cam_b = tracking_cameras(experiment)
+    problems: list[str] = []
+    tables = []
+    for detections, lines in _segment_cameras(
+        experiment, [cam_a.camera_id, cam_b.camera_id], config, chunk_size, progress
+    ):
+        tables.append(detections)
+        problems.extend(lines)
+    return track_detections(experiment, concat_detections(tables), config, problems)
 
 
 def save_tracking(store: ArtifactStore, result: TrackingResult) -> dict[str, str]:
@@ -299,3 +391,66 @@ def save_tracking(store: ArtifactStore, result: TrackingResult) -> dict[str, str
         store.write_table(key, frame, schema)
         written[name] = key
     return written
+
+
+def save_background(
+    store: ArtifactStore, experiment_id: str, camera_id: str, model: BackgroundModel
+) -> dict[str, str]:
+    """Write one camera's background model to the store; returns ``{key: sha256}``."""
+    key = store.experiment(experiment_id).background(camera_id)
+    arrays = {
+        "background": model.background,
+        "background_dn": model.background_dn,
+        "noise_sigma_dn": np.float64(model.noise_sigma_dn),
+        "bit_depth": np.int64(model.bit_depth),
+        "n_frames": np.int64(model.n_frames),
+    }
+    return {key: store.write_arrays(key, arrays)}
+
+
+def load_background(store: ArtifactStore, experiment_id: str, camera_id: str) -> BackgroundModel:
+    """The background model :func:`save_background` wrote for ``camera_id``."""
+    arrays = store.read_arrays(store.experiment(experiment_id).background(camera_id))
+    return BackgroundModel(
+        background=arrays["background"],
+        background_dn=arrays["background_dn"],
+        noise_sigma_dn=float(arrays["noise_sigma_dn"]),
+        bit_depth=int(arrays["bit_depth"]),
+        n_frames=int(arrays["n_frames"]),
+    )
+
+
+def save_detection_chunk(
+    store: ArtifactStore,
+    experiment_id: str,
+    camera_id: str,
+    index: int,
+    detections: pd.DataFrame,
+    skipped: Mapping[int, str],
+) -> dict[str, str]:
+    """Write one chunk's detections and its unreadable frames; returns ``{key: sha256}``."""
+    keys = store.experiment(experiment_id)
+    table = keys.detection_chunk(camera_id, index)
+    lost = keys.chunk_skipped(camera_id, index)
+    return {
+        table: store.write_table(table, detections, DETECTIONS),
+        lost: store.write_json(lost, {"skipped": {str(n): why for n, why in skipped.items()}}),
+    }
+
+
+def load_detection_chunks(
+    store: ArtifactStore, experiment_id: str, chunks: Sequence[tuple[str, int]]
+) -> tuple[pd.DataFrame, list[str]]:
+    """The detections of ``(camera_id, chunk index)`` chunks, in that order, and the problem
+    lines of their unreadable frames (as :func:`segment_camera` gives them)."""
+    keys = store.experiment(experiment_id)
+    tables = []
+    skipped: dict[str, dict[int, str]] = {}
+    for camera_id, index in chunks:
+        tables.append(store.read_table(keys.detection_chunk(camera_id, index), DETECTIONS))
+        lost = store.read_json(keys.chunk_skipped(camera_id, index))["skipped"]
+        skipped.setdefault(camera_id, {}).update({int(n): why for n, why in lost.items()})
+    problems = [
+        line for camera_id, lost in skipped.items() for line in skipped_problems(camera_id, lost)
+    ]
+    return concat_detections(tables), problems

@@ -1,27 +1,28 @@
-"""The tracking step: open the experiment, run :func:`fragtrack.pipeline.track_experiment`,
-store its four tables; a progress artifact follows the segmentation."""
+"""The tracking step: read the segmentation chunks back, run
+:func:`fragtrack.pipeline.track_detections` (match, triangulate, track, smooth) and store the
+four tables."""
 
 from __future__ import annotations
 
 import logging
+from dataclasses import asdict
 from typing import Any
 
 from fragtrack.config import PipelineConfig, config_from_dict
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.store import ArtifactStore
-from fragtrack.pipeline import save_tracking, track_experiment
+from fragtrack.pipeline import load_detection_chunks, save_tracking, track_detections
 
 STAGE = "track"
-RESULT_SECTIONS = ("segmentation", "stereo", "tracking", "motion")
-"""The configuration sections that change the tracking tables (the stage's cache key)."""
+RESULT_SECTIONS = ("stereo", "tracking", "motion")
+"""The configuration sections that change the tables computed from the detections (the
+segmentation settings reach the stage's key through the chunks' digests)."""
 
 log = logging.getLogger(__name__)
 
 
 def tracking_config(settings: PipelineConfig) -> dict[str, Any]:
     """The part of ``settings`` that the tracking step depends on, as a plain mapping."""
-    from dataclasses import asdict
-
     return {name: asdict(getattr(settings, name)) for name in RESULT_SECTIONS}
 
 
@@ -31,10 +32,10 @@ def track_step(
     experiment_dir: str,
     experiment_id: str,
     config: dict[str, Any],
-    chunk_size: int,
-    progress_key: str | None = None,
+    chunks: list[list[Any]],
 ) -> dict[str, str]:
-    """Track one experiment and write detections, matches, points and tracks to the store.
+    """Track one experiment from its stored detection chunks; write detections (all chunks
+    together), matches, points and tracks to the store.
 
     Parameters
     ----------
@@ -45,11 +46,8 @@ def track_step(
         The id the tables are filed under.
     config : dict
         :func:`tracking_config` of the run's configuration.
-    chunk_size : int
-        Frames per segmentation call.
-    progress_key : str, optional
-        Key of a Prefect progress artifact that follows the frames segmented (both cameras);
-        None for no artifact (e.g. outside Prefect).
+    chunks : list of [camera_id, index]
+        The segmentation chunks (:mod:`tasks.segment`), camera A's first, in frame order.
 
     Returns
     -------
@@ -58,18 +56,10 @@ def track_step(
     """
     experiment = open_experiment(experiment_dir)
     settings = config_from_dict(PipelineConfig, config, source="track step config")
-    progress = None
-    if progress_key is not None:
-        from tasks.artifacts import Progress
-
-        total = len(experiment.frame_numbers) * min(2, len(experiment.cameras))
-        progress = Progress(progress_key, total, f"frames segmented of {experiment_id}")
-    result = track_experiment(
-        experiment,
-        settings,
-        chunk_size=chunk_size,
-        progress=None if progress is None else progress.advance,
+    detections, problems = load_detection_chunks(
+        store, experiment_id, [(str(camera), int(index)) for camera, index in chunks]
     )
+    result = track_detections(experiment, detections, settings, problems)
     for problem in result.problems:
         log.warning("%s: %s", experiment_id, problem)
     keys = save_tracking(store, result)

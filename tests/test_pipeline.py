@@ -150,3 +150,50 @@ def test_cameras_segmented_in_two_processes_give_the_same_tables(archive, monkey
     assert sum(frames_done) == 2 * N_FRAMES
     pd.testing.assert_frame_equal(parallel.detections, serial.detections)
     pd.testing.assert_frame_equal(parallel.tracks, serial.tracks)
+
+
+def test_chunked_pieces_equal_the_whole_run(archive, tmp_path):
+    """Background saved and loaded, chunks segmented one by one and stored, then tracked:
+    the same tables as track_experiment (what the Prefect tasks do, without Prefect)."""
+    import pandas as pd
+
+    from fragtrack.pipeline import (
+        background_model,
+        frame_chunks,
+        load_background,
+        load_detection_chunks,
+        save_background,
+        save_detection_chunk,
+        segment_chunk,
+        track_detections,
+    )
+
+    experiment = open_experiment(archive)
+    config = PipelineConfig()
+    store = ArtifactStore(tmp_path / "store")
+    chunks = []
+    for camera_id in experiment.camera_ids[:2]:
+        model = background_model(experiment, camera_id, config.segmentation)
+        first = save_background(store, experiment.id, camera_id, model)
+        assert save_background(store, experiment.id, camera_id, model) == first  # same bytes
+        loaded = load_background(store, experiment.id, camera_id)
+        np.testing.assert_array_equal(loaded.background_dn, model.background_dn)
+        assert loaded.noise_sigma_dn == model.noise_sigma_dn
+        for index, numbers in enumerate(frame_chunks(experiment.frame_numbers, 7)):
+            detections, skipped = segment_chunk(
+                experiment, camera_id, numbers, loaded, config.segmentation
+            )
+            save_detection_chunk(store, experiment.id, camera_id, index, detections, skipped)
+            chunks.append((camera_id, index))
+    assert len(chunks) == 2 * 5  # 32 frames: 7, 7, 7, 7, 4
+    detections, problems = load_detection_chunks(store, experiment.id, chunks)
+    pieces = track_detections(experiment, detections, config, problems)
+    whole = track_experiment(experiment, config, chunk_size=50)
+    for name in ("detections", "matches", "points", "tracks"):
+        pd.testing.assert_frame_equal(
+            getattr(pieces, name).reset_index(drop=True),
+            getattr(whole, name).reset_index(drop=True),
+            check_dtype=False,
+            obj=name,
+        )
+    assert pieces.problems == whole.problems

@@ -34,15 +34,19 @@ For ``s3://`` URLs the endpoint (MinIO, Ceph, a test server) comes from
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import re
 import uuid
+import zipfile
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import fsspec
+import numpy as np
 import pandas as pd
 from fsspec.implementations.local import LocalFileSystem
 
@@ -139,6 +143,29 @@ class ExperimentKeys:
         if isinstance(track_id, bool) or not isinstance(track_id, int) or track_id < 0:
             raise StoreError(f"track id {track_id!r} is not a non-negative integer")
         return f"{self.experiment_id}/meshes/{track_id}.glb"
+
+    def segmentation(self, camera_id: str) -> str:
+        """The prefix of camera ``camera_id``'s segmentation artifacts (background, chunks)."""
+        if not isinstance(camera_id, str) or not _ID.match(camera_id):
+            raise StoreError(
+                f"camera id {camera_id!r} cannot name a store folder "
+                "(letters, digits, '.', '_' and '-', not starting with '.', '_' or '-')"
+            )
+        return f"{self.experiment_id}/segmentation/{camera_id}"
+
+    def background(self, camera_id: str) -> str:
+        """The key of camera ``camera_id``'s background model (arrays, ``.npz``)."""
+        return f"{self.segmentation(camera_id)}/background.npz"
+
+    def detection_chunk(self, camera_id: str, index: int) -> str:
+        """The key of the detections of camera ``camera_id``'s frame chunk ``index``."""
+        if isinstance(index, bool) or not isinstance(index, int) or index < 0:
+            raise StoreError(f"chunk index {index!r} is not a non-negative integer")
+        return f"{self.segmentation(camera_id)}/chunk-{index:05d}.parquet"
+
+    def chunk_skipped(self, camera_id: str, index: int) -> str:
+        """The key of the frames chunk ``index`` of ``camera_id`` could not read (JSON)."""
+        return self.detection_chunk(camera_id, index).removesuffix(".parquet") + "-skipped.json"
 
     @property
     def manifest(self) -> str:
@@ -368,6 +395,34 @@ class ArtifactStore:
     def read_table(self, key: str, schema: TableSchema | None = None) -> pd.DataFrame:
         """Read a table written by :meth:`write_table` and check it against its schema."""
         return table_from_bytes(self.read_bytes(key), schema, source=self.url_of(key))
+
+    def write_arrays(self, key: str, arrays: Mapping[str, np.ndarray]) -> str:
+        """Write named arrays as an uncompressed ``.npz`` atomically; returns its SHA-256.
+
+        The bytes depend on the arrays only (member times are fixed), so equal arrays give
+        equal digests and cache keys downstream stay put when a step is recomputed.
+        """
+        if not isinstance(arrays, Mapping) or not arrays:
+            raise StoreError(f"arrays for {key!r} must be a non-empty mapping of name to array")
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as bundle:
+            for name, array in arrays.items():
+                if not isinstance(name, str) or not name.isidentifier():
+                    raise StoreError(f"array name {name!r} for {key!r} is not an identifier")
+                payload = io.BytesIO()
+                np.save(payload, np.asarray(array), allow_pickle=False)
+                info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+                bundle.writestr(info, payload.getvalue())
+        return self.write_bytes(key, buffer.getvalue())
+
+    def read_arrays(self, key: str) -> dict[str, np.ndarray]:
+        """The arrays written by :meth:`write_arrays` at ``key``, by name."""
+        data = self.read_bytes(key)
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as bundle:
+                return {name: bundle[name] for name in bundle.files}
+        except (ValueError, OSError, zipfile.BadZipFile) as exc:
+            raise StoreError(f"{self.url_of(key)} is not an array bundle (.npz): {exc}") from exc
 
 
 def _reopen(url: str, storage_options: dict[str, Any]) -> ArtifactStore:

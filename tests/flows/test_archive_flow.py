@@ -114,8 +114,10 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
     again = experiment_flow(
         str(archive / "2026-01" / "exp-a"), store_url, "exp-a", return_state=True
     )
-    steps = task_states([again.state_details.flow_run_id], count=3)
-    assert steps == {"validate-exp-a": "Cached", "track-exp-a": "Cached", "export-exp-a": "Cached"}
+    steps = task_states([again.state_details.flow_run_id], count=7)
+    names = ("validate", "background-cam0", "background-cam1", "segment-cam0-00000")
+    names += ("segment-cam1-00000", "track", "export")
+    assert steps == {f"{name}-exp-a": "Cached" for name in names}
     assert read_entry(store, "exp-a", "validate") == first_a
 
     # fix the broken experiment, rerun what failed: only exp-bad runs, and now completes

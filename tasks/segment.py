@@ -1,0 +1,147 @@
+"""The segmentation steps: one background model per camera, one task per (camera, chunk).
+
+The experiment flow maps :func:`segment_chunk_step` over the cameras and frame chunks
+(``orchestration.frame_chunk`` frames each, :func:`fragtrack.pipeline.frame_chunks`); each chunk
+writes its detections to the store under its own manifest entry and cache key, so a rerun
+after a crash in one chunk recomputes only that chunk. The tracking step
+(:mod:`tasks.track`) reads the chunks back.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from fragtrack.config import PipelineConfig, SegmentationConfig, config_from_dict
+from fragtrack.io.archive import Experiment, open_experiment
+from fragtrack.io.manifest import DigestMode, digest_frame_source, digest_value
+from fragtrack.io.store import ArtifactStore
+from fragtrack.pipeline import (
+    background_model,
+    background_source,
+    frame_chunks,
+    load_background,
+    save_background,
+    save_detection_chunk,
+    segment_chunk,
+    tracking_cameras,
+)
+
+BACKGROUND_STAGE = "background"
+SEGMENT_STAGE = "segment"
+
+
+@dataclass(frozen=True)
+class ChunkPlan:
+    """One segmentation task: a camera, the chunk's index and its frame numbers."""
+
+    camera_id: str
+    index: int
+    frames: tuple[int, ...]
+
+    @property
+    def stage(self) -> str:
+        """The chunk's manifest stage (``segment-<camera>-<index>``)."""
+        return f"{SEGMENT_STAGE}-{stage_part(self.camera_id)}-{self.index:05d}"
+
+
+def stage_part(camera_id: str) -> str:
+    """``camera_id`` as part of a stage name (letters, digits, ``_`` and ``-`` only)."""
+    return re.sub(r"[^A-Za-z0-9_-]", "_", camera_id)
+
+
+def background_stage(camera_id: str) -> str:
+    """The manifest stage of one camera's background model."""
+    return f"{BACKGROUND_STAGE}-{stage_part(camera_id)}"
+
+
+def segmentation_config(settings: PipelineConfig) -> dict[str, Any]:
+    """The settings the segmentation steps depend on (part of their cache keys)."""
+    return {"segmentation": asdict(settings.segmentation)}
+
+
+def plan_chunks(experiment: Experiment, chunk_size: int) -> list[ChunkPlan]:
+    """The (camera, chunk) tasks of an experiment: its two tracking cameras, camera A first."""
+    return [
+        ChunkPlan(camera.camera_id, index, tuple(numbers))
+        for camera in tracking_cameras(experiment)
+        for index, numbers in enumerate(frame_chunks(experiment.frame_numbers, chunk_size))
+    ]
+
+
+def frames_digest(
+    experiment: Experiment, camera_id: str, numbers: Any, *, mode: DigestMode = "stat"
+) -> str:
+    """A digest of the files that hold these frames of ``camera_id`` (one per file: a video or
+    ``.mraw`` holding many frames is digested once), with the frame numbers themselves."""
+    source = experiment.frames(camera_id)
+    numbers = list(numbers)
+    paths = sorted({str(source.frame_path(n)) for n in numbers})
+    return digest_value(
+        {
+            "frames": numbers,
+            "files": {path: digest_frame_source(path, mode=mode) for path in paths},
+        }
+    )
+
+
+def background_digest(
+    experiment: Experiment, camera_id: str, config: SegmentationConfig, mode: DigestMode
+) -> str:
+    """A digest of the frames the camera's background model is built from."""
+    source, numbers = background_source(experiment, camera_id, config)
+    paths = sorted({str(source.frame_path(n)) for n in numbers})
+    return digest_value(
+        {
+            "source": str(source.path),
+            "frames": numbers,
+            "files": {path: digest_frame_source(path, mode=mode) for path in paths},
+        }
+    )
+
+
+def background_step(
+    store: ArtifactStore,
+    *,
+    experiment_dir: str,
+    experiment_id: str,
+    camera_id: str,
+    config: dict[str, Any],
+) -> dict[str, str]:
+    """Build camera ``camera_id``'s background model and store it (``.npz``).
+
+    Returns
+    -------
+    dict
+        ``{key: sha256}`` of the stored model.
+    """
+    experiment = open_experiment(experiment_dir)
+    settings = config_from_dict(PipelineConfig, config, source="background step config")
+    model = background_model(experiment, camera_id, settings.segmentation)
+    return save_background(store, experiment_id, camera_id, model)
+
+
+def segment_chunk_step(
+    store: ArtifactStore,
+    *,
+    experiment_dir: str,
+    experiment_id: str,
+    camera_id: str,
+    index: int,
+    frames: list[int],
+    config: dict[str, Any],
+) -> dict[str, str]:
+    """Segment one chunk of one camera against its stored background; store the detections
+    (:data:`~fragtrack.schema.DETECTIONS`) and the frames that could not be read.
+
+    Returns
+    -------
+    dict
+        ``{key: sha256}`` of the chunk's two artifacts.
+    """
+    experiment = open_experiment(experiment_dir)
+    settings = config_from_dict(PipelineConfig, config, source="segment step config")
+    model = load_background(store, experiment_id, camera_id)
+    detections, skipped = segment_chunk(experiment, camera_id, frames, model, settings.segmentation)
+    return save_detection_chunk(store, experiment_id, camera_id, index, detections, skipped)
