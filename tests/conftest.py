@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import atexit
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
 import pytest
 
-_PREFECT_HOME = tempfile.mkdtemp(prefix="fragtrack-prefect-home-")
-os.environ.setdefault("PREFECT_HOME", _PREFECT_HOME)
+if "PREFECT_HOME" not in os.environ:
+    # removed when the test process exits (each xdist worker has its own)
+    _PREFECT_HOME = tempfile.mkdtemp(prefix="fragtrack-prefect-home-")
+    os.environ["PREFECT_HOME"] = _PREFECT_HOME
+    atexit.register(shutil.rmtree, _PREFECT_HOME, ignore_errors=True)
 os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
 os.environ.setdefault("DO_NOT_TRACK", "1")
 os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
