@@ -6,8 +6,9 @@ recording) and a robust estimate of the sensor noise give a threshold of ``k`` n
 threshold (darker, brighter or either: the polarity) are cleaned by a morphological opening
 and closing and grouped into 8-connected components. Each component becomes a detection with a
 sub-pixel contour (:mod:`fragtrack.segmentation.contours`) and coverage moments for its area and
-centroid. A component whose pieces meet only below half contrast (fragments touching in the
-image) is split into one detection per piece.
+centroid. A component whose pieces meet only through a thin band below half contrast
+(fragments touching in the image) is split into one detection per piece; a wide region below
+half contrast (a fragment's shaded or textured face) does not split it.
 
 Frames stay in their recorded bit depth (uint8 or uint16 holding 8 to 16 significant bits); the
 whole-frame work is integer OpenCV arithmetic, only the pixels around each component are
@@ -193,26 +194,71 @@ def foreground_mask(
 _DILATE = np.ones((3, 3), np.uint8)
 
 
+def _filled(inside: np.ndarray) -> np.ndarray:
+    """(h, w) bool: the component with its holes (background not reaching the box edge) filled."""
+    n, labels = cv2.connectedComponents((~inside).view(np.uint8), connectivity=4)
+    edge = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
+    hole = np.ones(n, dtype=bool)
+    hole[0] = False
+    hole[edge] = False
+    return inside | hole[labels]
+
+
 def _pieces(
-    coverage: np.ndarray, region: np.ndarray, config: SegmentationConfig
+    coverage: np.ndarray, region: np.ndarray, inside: np.ndarray, config: SegmentationConfig
 ) -> list[np.ndarray]:
-    """Split a component's region where its pieces meet below the contour level.
+    """Split a component's region where its pieces meet through a thin band below half contrast.
 
     Two fragments that touch in the image join into one thresholded component through a few
-    faint edge pixels; at the contour level (half contrast) they are apart. Each piece of at
-    least ``min_pixels`` at that level gets the region pixels nearest to it.
+    faint pixels: their two blurred edges and the gap between them, a band a few px wide that
+    is below the contour level (half contrast) all along. A textured or shaded fragment also
+    falls apart at half contrast, into islands on a face turned towards the light, but that
+    face is a wide region of the component (counting the holes where its contrast drops below
+    the threshold). So the faint pixels of the filled component that are wider than
+    ``2 · touching_band_px`` (those that survive an opening of that radius) join the
+    half-contrast pieces they touch. A piece is a fragment when it has at least
+    ``min_pixels`` and a pixel whose 3 × 3 neighbourhood is all above half contrast (a line
+    of bright rim pixels or a speck of texture has none); each gets the region pixels nearest
+    to it.
+
+    Parameters
+    ----------
+    coverage : (h, w) float ndarray
+        Background difference / fragment contrast on the region, 0 elsewhere.
+    region, inside : (h, w) bool ndarray
+        The component with its ring of background, and the component alone.
 
     Returns
     -------
     list of (h, w) bool ndarray
         The region of every piece (one piece: the whole region).
     """
-    half = ((coverage >= config.contour_level) & region).view(np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(half, connectivity=8)
-    big = [k for k in range(1, n) if stats[k, cv2.CC_STAT_AREA] >= config.min_pixels]
+    half = coverage >= config.contour_level
+    half &= region
+    half_u8 = half.view(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(half_u8, connectivity=8)
+    cored = np.zeros(n, dtype=bool)
+    cored[labels[cv2.erode(half_u8, _DILATE).view(bool)]] = True
+    cored &= stats[:, cv2.CC_STAT_AREA] >= config.min_pixels
+    cored[0] = False
+    if np.count_nonzero(cored) < 2:
+        return [region]
+    if config.touching_band_px > 0:
+        faint = (_filled(inside) & ~half).view(np.uint8)
+        wide = cv2.morphologyEx(faint, cv2.MORPH_OPEN, _kernel(config.touching_band_px))
+        joined = half_u8 | wide
+        n, joined_labels = cv2.connectedComponents(joined, connectivity=8)
+        # A joined piece is a fragment when it holds a cored half-contrast piece.
+        owner = np.zeros(n, dtype=bool)
+        owner[joined_labels[cored[labels]]] = True
+        owner[0] = False
+        labels = joined_labels
+    else:
+        owner = cored
+    big = np.flatnonzero(owner)
     if len(big) < 2:
         return [region]
-    seeds = np.isin(labels, big)
+    seeds = owner[labels]
     _, nearest = cv2.distanceTransformWithLabels(
         (~seeds).view(np.uint8), cv2.DIST_L2, 3, labelType=cv2.DIST_LABEL_CCOMP
     )
@@ -262,7 +308,7 @@ def _measure_component(
     level = float(np.median(core_values)) if len(core_values) else float(diff[inside].max())
     if level > 0:
         coverage = np.where(region, diff / level, 0.0)
-        pieces = _pieces(coverage, region, config)
+        pieces = _pieces(coverage, region, inside, config)
         # Area and centroid are the moments of the coverage estimate: the core counts as
         # covered, the rim and the ring with their unclipped difference / level (zero-mean
         # noise stays unbiased). Exact for a silhouette of uniform contrast, where the
