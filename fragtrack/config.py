@@ -73,6 +73,11 @@ class SegmentationConfig:
     """Smallest connected component kept (pixels above threshold)."""
     contour_level: float = 0.5
     """Iso-level of the soft foreground map (difference / fragment contrast) for the contour."""
+    touching_band_px: int = 2
+    """A component splits into its pieces at the contour level only where they meet through a
+    band of fainter pixels at most ``2 × touching_band_px`` px wide (two blurred edges, ≤ 1 px
+    each, and a gap of ~2 px between touching fragments); a wider faint region is a fragment's
+    own low-contrast face and keeps its pieces one detection (0: any faint band splits)."""
     camera_processes: int = 2
     """Cameras segmented at the same time, each in its own process
     (:func:`fragtrack.pipeline.track_experiment`); 1: one after the other in this process.
