@@ -27,7 +27,9 @@ Modules: :mod:`.board` (BoardSpec), :mod:`.board_render` (one board image),
 from fragtrack.synth.targets.board import DEFAULT_ARUCO_DICTIONARY, PATTERNS, BoardSpec, Pattern
 from fragtrack.synth.targets.board_render import render_board_image
 from fragtrack.synth.targets.board_views import (
+    NARROW_FIELD_DESIGN,
     TargetView,
+    ViewDesign,
     _sample_board_pose,
     render_board_views,
 )
@@ -52,6 +54,7 @@ __all__ = [
     "BLACK",
     "DEFAULT_ARUCO_DICTIONARY",
     "DEFAULT_BLUR_PX",
+    "NARROW_FIELD_DESIGN",
     "PATTERNS",
     "SPHERE_BACKDROP",
     "SPHERE_BRIGHT",
@@ -59,6 +62,7 @@ __all__ = [
     "BoardSpec",
     "Pattern",
     "TargetView",
+    "ViewDesign",
     "_sample_board_pose",
     "common_view_point",
     "render_board_image",

@@ -111,13 +111,16 @@ def render_board_image(
     shape = (camera.height, camera.width)
     xy = _normalized_grid(camera)
     homography = np.column_stack([pose[:3, 0], pose[:3, 1], pose[:3, 3]])
-    rays = np.column_stack([xy, np.ones(len(xy))])
-    board_h = np.linalg.solve(homography, rays.T).T
-    w = board_h[:, 2]
+    # Board coordinates of every pixel's ray, H⁻¹ (x, y, 1), column by column (a BLAS product
+    # with an inner dimension of 3 is slower than these three fused sums).
+    inverse = np.linalg.inv(homography)
+    bx, by, w = (
+        inverse[i, 0] * xy[:, 0] + inverse[i, 1] * xy[:, 1] + inverse[i, 2] for i in range(3)
+    )
     hit = (w > 0).reshape(shape)
     with np.errstate(divide="ignore", invalid="ignore"):
-        x = np.where(w > 0, board_h[:, 0] / w, 0.0).reshape(shape)
-        y = np.where(w > 0, board_h[:, 1] / w, 0.0).reshape(shape)
+        x = np.where(w > 0, bx / w, 0.0).reshape(shape)
+        y = np.where(w > 0, by / w, 0.0).reshape(shape)
     d_xv, d_xu = np.gradient(x)
     d_yv, d_yu = np.gradient(y)
     jac = np.array([[d_xu, d_xv], [d_yu, d_yv]])

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -108,8 +108,15 @@ def _sample_board_pose(
     max_tilt_deg: float,
     fill: tuple[float, float] = (0.8, 1.2),
     max_roll_deg: float = 25.0,
+    *,
+    roll_deg: float = 0.0,
+    min_tilt_frac: float = 0.3,
 ) -> np.ndarray:
-    """A board pose with the whole pattern inside the image, centred near ``centre_frac``."""
+    """A board pose with the whole pattern inside the image, centred near ``centre_frac``.
+
+    The tilt is ``U(min_tilt_frac, 1) · max_tilt_deg`` about a random in-plane axis, the roll
+    about the board normal ``roll_deg ± U(max_roll_deg)``.
+    """
     corners = _pattern_corners(board)
     diagonal = float(np.linalg.norm(corners[2] - corners[0]))
     centre = corners.mean(axis=0)
@@ -118,9 +125,9 @@ def _sample_board_pose(
     local = camera.with_pose(np.eye(3), np.zeros(3))
     for attempt in range(_MAX_POSE_TRIES):
         shrink = 1.0 - 0.5 * attempt / _MAX_POSE_TRIES
-        tilt = np.deg2rad(rng.uniform(0.3, 1.0) * max_tilt_deg)
+        tilt = np.deg2rad(rng.uniform(min_tilt_frac, 1.0) * max_tilt_deg)
         phi = rng.uniform(0.0, 2.0 * np.pi)
-        roll = np.deg2rad(rng.uniform(-max_roll_deg, max_roll_deg))
+        roll = np.deg2rad(roll_deg + rng.uniform(-max_roll_deg, max_roll_deg))
         rotation = _rotation(np.array([np.cos(phi), np.sin(phi), 0.0]) * tilt) @ _rotation(
             np.array([0.0, 0.0, roll])
         )
@@ -136,7 +143,7 @@ def _sample_board_pose(
         ray /= np.linalg.norm(ray)
         translation = distance * ray - rotation @ centre
         normal = rotation[:, 2]
-        if abs(float(normal @ ray)) < np.cos(np.deg2rad(65.0)):
+        if abs(float(normal @ ray)) < np.cos(np.deg2rad(min(max_tilt_deg + 20.0, 85.0))):
             continue
         pose_cam = local.with_pose(rotation, translation)
         uv, depth = project(
@@ -158,6 +165,62 @@ def _sample_board_pose(
     )
 
 
+@dataclass(frozen=True)
+class ViewDesign:
+    """How the board views of a calibration are laid out (the network design).
+
+    The defaults are the foundation's general-purpose design (tilts 13.5–45°, ±25° roll), which
+    every board pattern is detected in; :data:`NARROW_FIELD_DESIGN` is the one for narrow-field
+    cameras and chessboards.
+
+    Parameters
+    ----------
+    max_tilt_deg : float
+        Largest tilt of the board plane against the camera, in (0, 80).
+    min_tilt_frac : float
+        Tilts are drawn in ``[min_tilt_frac, 1] · max_tilt_deg``, in [0, 1].
+    roll_steps : int
+        Roll orientations cycled through, ``360° / roll_steps`` apart (1: unrolled; 4: 0°, 90°,
+        180°, 270°).
+    roll_jitter_deg : float
+        Uniform roll about each orientation, ±degrees (≥ 0).
+    fill : (float, float)
+        Range of the pattern diagonal's image size, as fractions of the image's smaller side.
+    """
+
+    max_tilt_deg: float = 45.0
+    min_tilt_frac: float = 0.3
+    roll_steps: int = 1
+    roll_jitter_deg: float = 25.0
+    fill: tuple[float, float] = (0.8, 1.2)
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.max_tilt_deg < 80.0:
+            raise InputError(f"is {self.max_tilt_deg}", field="max_tilt_deg", expected="in (0, 80)")
+        if not 0.0 <= self.min_tilt_frac <= 1.0:
+            raise InputError(
+                f"is {self.min_tilt_frac}", field="min_tilt_frac", expected="in [0, 1]"
+            )
+        steps = self.roll_steps
+        if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+            raise InputError(f"is {steps!r}", field="roll_steps", expected="an integer ≥ 1")
+        if not self.roll_jitter_deg >= 0.0:
+            raise InputError(f"is {self.roll_jitter_deg}", field="roll_jitter_deg", expected="≥ 0")
+        low, high = self.fill
+        if not 0.0 < low <= high:
+            raise InputError(f"is {self.fill}", field="fill", expected="0 < low ≤ high")
+
+
+NARROW_FIELD_DESIGN = ViewDesign(
+    max_tilt_deg=60.0, min_tilt_frac=0.5, roll_steps=4, roll_jitter_deg=15.0, fill=(1.0, 1.4)
+)
+"""Views for a narrow-field camera (f ≈ 2600 px on 1024², ±11°): tilts of 30–60° (the
+perspective of a tilted board is what separates the principal point from the board pose),
+rolls of 0/90/180/270° ± 15° and the pattern as large as the image allows (1.0–1.4 × the
+image side along its diagonal), so that the views reach the image corners. Chessboards are
+found in all of these views; circle grids are not always at 60°."""
+
+
 def render_board_views(
     camera: Camera,
     board: BoardSpec,
@@ -167,17 +230,19 @@ def render_board_views(
     bit_depth: int = 8,
     noise_sigma: float = 0.004,
     blur_sigma_px: float = DEFAULT_BLUR_PX,
-    max_tilt_deg: float = 45.0,
-    fill: tuple[float, float] = (0.8, 1.2),
+    design: ViewDesign | None = None,
+    max_tilt_deg: float | None = None,
+    fill: tuple[float, float] | None = None,
 ) -> list[TargetView]:
     """Render ``n_views`` images of ``board`` in varied poses, seen by ``camera``.
 
     Board centres cycle through a 3 × 3 grid of image positions (shuffled, jittered) so that
-    the views together cover the image corners, where distortion is observable; tilts are
-    between 30 % and 100 % of ``max_tilt_deg`` about a random in-plane axis, with ±25° of roll;
-    every view holds the whole pattern with half a square of its white margin (the rest of the
-    plate may leave the image, so that the pattern reaches into the image corners). The
-    pattern's diagonal spans ``fill`` (a range of fractions) of the image's smaller side.
+    the views together cover the image corners, where distortion is observable; tilts and rolls
+    follow ``design`` (tilts about a random in-plane axis; the roll orientations cycle so that
+    every image position is seen in several of them). Every view holds the whole pattern with
+    half a square of its white margin (the rest of the plate may leave the image, so that the
+    pattern reaches into the image corners). The pattern's diagonal spans ``design.fill`` (a
+    range of fractions) of the image's smaller side.
 
     Parameters
     ----------
@@ -195,10 +260,12 @@ def render_board_views(
         Gaussian sensor noise as a fraction of full scale.
     blur_sigma_px : float
         Gaussian lens blur, px.
-    max_tilt_deg : float
-        Largest tilt of the board plane against the camera.
-    fill : (float, float)
-        Range of the pattern diagonal's image size, as fractions of the image's smaller side.
+    design : ViewDesign, optional
+        Tilts, rolls and image size of the views (default ``ViewDesign()``).
+    max_tilt_deg : float, optional
+        Overrides ``design.max_tilt_deg``.
+    fill : (float, float), optional
+        Overrides ``design.fill``.
 
     Returns
     -------
@@ -207,8 +274,9 @@ def render_board_views(
     """
     if isinstance(n_views, bool) or int(n_views) != n_views or n_views < 1:
         raise InputError(f"is {n_views!r}", field="n_views", expected="an integer ≥ 1")
-    if not 0.0 < max_tilt_deg < 80.0:
-        raise InputError(f"is {max_tilt_deg}", field="max_tilt_deg", expected="in (0, 80)")
+    design = ViewDesign() if design is None else design
+    overrides = {"max_tilt_deg": max_tilt_deg, "fill": fill}
+    design = replace(design, **{k: v for k, v in overrides.items() if v is not None})
     grid = [(a, b) for a in (0.25, 0.5, 0.75) for b in (0.25, 0.5, 0.75)]
     order = rng.permutation(len(grid))
     local = camera.with_pose(np.eye(3), np.zeros(3))
@@ -216,7 +284,18 @@ def render_board_views(
     views = []
     for index in range(int(n_views)):
         centre_frac = grid[order[index % len(grid)]]
-        pose = _sample_board_pose(camera, board, rng, centre_frac, max_tilt_deg, fill)
+        roll_deg = 360.0 / design.roll_steps * ((index + index // len(grid)) % design.roll_steps)
+        pose = _sample_board_pose(
+            camera,
+            board,
+            rng,
+            centre_frac,
+            design.max_tilt_deg,
+            design.fill,
+            design.roll_jitter_deg,
+            roll_deg=roll_deg,
+            min_tilt_frac=design.min_tilt_frac,
+        )
         image = render_board_image(camera, board, pose, blur_sigma_px=blur_sigma_px)
         corners = project(local.with_pose(pose[:3, :3], pose[:3, 3]), object_points)
         pose.setflags(write=False)
