@@ -47,8 +47,22 @@ def _detection_block(counts: list[DetectionCounts]) -> dict[str, Any]:
     return {
         "precision": tp / detections if detections else math.nan,
         "recall": tp / truths if truths else math.nan,
-        "per_camera": {c.camera_id: {"precision": c.precision, "recall": c.recall} for c in counts},
+        "per_camera": {
+            c.camera_id: {"precision": c.precision, "recall": c.recall}
+            for c in _pooled_by_camera(counts)
+        },
     }
+
+
+def _pooled_by_camera(counts: list[DetectionCounts]) -> list[DetectionCounts]:
+    """One DetectionCounts per camera, summed over experiments (in first-seen order)."""
+    pooled: dict[str, list[int]] = {}
+    for c in counts:
+        total = pooled.setdefault(c.camera_id, [0, 0, 0])
+        total[0] += c.true_positives
+        total[1] += c.detections
+        total[2] += c.truths
+    return [DetectionCounts(camera_id, *totals) for camera_id, totals in pooled.items()]
 
 
 def _tracking_block(mot: pd.Series, fragments: pd.DataFrame) -> dict[str, Any]:
