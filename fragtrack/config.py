@@ -38,13 +38,17 @@ class SynthConfig:
     noise_sigma: float = 0.004
     """Sensor noise as a fraction of full scale."""
     background_frames: int = 10
-    board_views: int = 16
-    """Calibration-board images per camera."""
+    board_views: int = 36
+    """Calibration-board images per camera (the paper's 36 images of its calibration field)."""
     sphere_views: int = 1
     """Images of the 12-sphere target per camera."""
     volume_range_mm3: tuple[float, float] = (100.0, 20_000.0)
     density_range_g_cm3: tuple[float, float] = (2.3, 2.8)
     speed_range_m_s: tuple[float, float] = (0.5, 5.0)
+    clean_gap_px: float = 8.0
+    """``clean``: smallest distance between two fragments' silhouettes in either camera in any
+    frame, in pixels of a 1024-pixel image (scaled with ``size_px``, so the scene in mm does not
+    depend on the resolution)."""
     working_distance_mm: float = 300.0
     """Distance from camera 0 to the point both cameras look at."""
     field_of_view_mm: float = 120.0
@@ -216,6 +220,9 @@ class ShapeConfig:
     band: Literal["linear", "exact"] = "linear"
     """The ±band volumes: first order in the offset (hull area × depth / f per pixel, one
     boolean) or from hulls of the offset contours (three booleans)."""
+    hull_centre: bool = True
+    """Replace a fragment's silhouette-centroid points by the hull's centre of mass
+    (:mod:`fragtrack.shape.centre`) and re-smooth its motion from them."""
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,8 @@ track that matched it in most frames; over the frames where that track was measu
   fragments);
 - velocity error: mean of |‖v‖/‖v_true‖ − 1| in %, with the smoothed velocity; direction error:
   mean angle between v and v_true (degrees);
-- gravity error: the acceleration fitted to the raw positions against the true g, in % of |g|.
+- gravity error: the acceleration fitted to the centres (``x_centre_mm…``: the raw points, or
+  with a hull those less the silhouette-centroid bias) against the true g, in % of |g|.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from fragtrack.motion import fit_acceleration
 
 _POSITION = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
 _FILTERED = ["x_mm", "y_mm", "z_mm"]
-_RAW = ["x_raw_mm", "y_raw_mm", "z_raw_mm"]
+_CENTRE = ["x_centre_mm", "y_centre_mm", "z_centre_mm"]
 _VELOCITY = ["vx_smooth_mm_s", "vy_smooth_mm_s", "vz_smooth_mm_s"]
 _TRUE_POSITION = ["tx_mm", "ty_mm", "tz_mm"]
 _TRUE_VELOCITY = ["vx_mm_s", "vy_mm_s", "vz_mm_s"]
@@ -209,7 +210,7 @@ def _fragment_motion(
         "gravity_error_pct": float("nan"),
     }
     if len(rows) >= 5:
-        acceleration, _ = fit_acceleration(t, rows[_RAW].to_numpy(np.float64))
+        acceleration, _ = fit_acceleration(t, rows[_CENTRE].to_numpy(np.float64))
         out["gravity_error_pct"] = float(
             100.0 * np.linalg.norm(acceleration - gravity_mm_s2) / np.linalg.norm(gravity_mm_s2)
         )

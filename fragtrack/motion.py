@@ -2,9 +2,11 @@
 
 * :func:`smooth_tracks`: per track and frame, a local least-squares polynomial in time (degree
   ``polyorder``, default 2, which is exact for ballistic motion) through the ``window_frames``
-  nearest measured points (the raw triangulated positions, not the causal Kalman output); its
-  value, first and second derivative at the frame are the smoothed position, velocity and
-  acceleration. Near a track's ends the window slides inwards instead of shrinking.
+  nearest measured points (their centres ``x_centre_mm…``: the raw triangulated positions, or
+  with a hull those less the silhouette-centroid bias (:mod:`fragtrack.shape.centre`); not the
+  causal Kalman output); its value, first and second derivative at the frame are the smoothed
+  position, velocity and acceleration. Near a track's ends the window slides inwards instead
+  of shrinking.
 * :func:`fit_acceleration`: one quadratic per axis over a whole track: the fragment's mean
   acceleration with its standard error (≈ g for a free-flying fragment).
 * :func:`interval_velocity`: the paper's average velocity between two frames,
@@ -22,12 +24,16 @@ from fragtrack.errors import InputError
 from fragtrack.schema import TRACKS, conform
 
 _RAW = ["x_raw_mm", "y_raw_mm", "z_raw_mm"]
+CENTRE = ["x_centre_mm", "y_centre_mm", "z_centre_mm"]
+SOURCE_SILHOUETTE = "silhouette"
+SOURCE_HULL = "hull"
 _SMOOTH_POSITION = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
 _SMOOTH_VELOCITY = ["vx_smooth_mm_s", "vy_smooth_mm_s", "vz_smooth_mm_s"]
 _SMOOTH_ACCELERATION = ["ax_smooth_mm_s2", "ay_smooth_mm_s2", "az_smooth_mm_s2"]
 _POSITION_COLUMNS = {
     "smooth": _SMOOTH_POSITION,
     "raw": _RAW,
+    "centre": CENTRE,
     "filtered": ["x_mm", "y_mm", "z_mm"],
 }
 
@@ -99,7 +105,8 @@ def smooth_tracks(tracks: pd.DataFrame, config: MotionConfig) -> pd.DataFrame:
     -------
     pandas.DataFrame
         A copy with ``*_smooth_*`` columns computed for every row, coasted rows included (from
-        the measured rows around them).
+        the measured rows around them). Rows whose ``centre_source`` is not ``hull`` get the
+        raw point as their centre and source ``silhouette``.
     """
     if config.window_frames < config.polyorder + 2:
         raise InputError(
@@ -111,13 +118,17 @@ def smooth_tracks(tracks: pd.DataFrame, config: MotionConfig) -> pd.DataFrame:
         raise InputError(f"is {config.polyorder}", field="motion.polyorder", expected="≥ 1")
     out = conform(tracks, TRACKS).sort_values(["track_id", "frame"], kind="stable")
     out = out.reset_index(drop=True)
+    hull = out["centre_source"].to_numpy() == SOURCE_HULL
+    hull &= np.all(np.isfinite(out[CENTRE].to_numpy(np.float64)), axis=1)
+    out.loc[~hull, CENTRE] = out.loc[~hull, _RAW].to_numpy(np.float64)
+    out["centre_source"] = np.where(hull, SOURCE_HULL, SOURCE_SILHOUETTE)
     for _, index in out.groupby("track_id").indices.items():
         rows = out.iloc[index]
         measured = rows["status"].to_numpy() == "measured"
-        measured &= np.all(np.isfinite(rows[_RAW].to_numpy(np.float64)), axis=1)
+        measured &= np.all(np.isfinite(rows[CENTRE].to_numpy(np.float64)), axis=1)
         value, first, second = local_polynomial(
             rows["t_s"].to_numpy()[measured],
-            rows[_RAW].to_numpy(np.float64)[measured],
+            rows[CENTRE].to_numpy(np.float64)[measured],
             rows["t_s"].to_numpy(),
             config.window_frames,
             config.polyorder,
@@ -170,7 +181,7 @@ def interval_velocity(
         A tracks table (smoothed by :func:`smooth_tracks` for ``position="smooth"``).
     frame_1, frame_2 : int
         The two frames, ``frame_1 < frame_2``.
-    position : {"smooth", "raw", "filtered"}
+    position : {"smooth", "raw", "centre", "filtered"}
         Which position columns to difference.
 
     Returns

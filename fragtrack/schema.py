@@ -246,6 +246,15 @@ TRACKS = TableSchema(
         ("x_raw_mm", "float64", "triangulated point assigned to the track; NaN when coasted"),
         ("y_raw_mm", "float64", ""),
         ("z_raw_mm", "float64", ""),
+        (
+            "x_centre_mm",
+            "float64",
+            "centre of mass the motion columns are smoothed from: the raw point, or with a hull "
+            "the raw point less the hull's silhouette-centroid bias (fragtrack.shape.centre)",
+        ),
+        ("y_centre_mm", "float64", ""),
+        ("z_centre_mm", "float64", ""),
+        ("centre_source", "string", "silhouette (x_centre = x_raw) | hull (bias removed)"),
         ("x_mm", "float64", "Kalman-filtered position (causal), rig frame"),
         ("y_mm", "float64", ""),
         ("z_mm", "float64", ""),

@@ -74,7 +74,8 @@ def _tracks(poses: pd.DataFrame, offset: np.ndarray, noise_mm: float, seed: int)
             dict(
                 experiment_id="e", track_id=track_id, frame=pose.frame, t_s=pose.t_s,
                 status="measured", detection_id_a=0, detection_id_b=0, x_raw_mm=raw[0],
-                y_raw_mm=raw[1], z_raw_mm=raw[2], x_mm=raw[0], y_mm=raw[1], z_mm=raw[2],
+                y_raw_mm=raw[1], z_raw_mm=raw[2], x_centre_mm=raw[0], y_centre_mm=raw[1],
+                z_centre_mm=raw[2], centre_source="silhouette", x_mm=raw[0], y_mm=raw[1], z_mm=raw[2],
                 vx_mm_s=v[0], vy_mm_s=v[1], vz_mm_s=v[2], position_sigma_mm=noise_mm,
                 velocity_sigma_mm_s=1.0, x_smooth_mm=raw[0], y_smooth_mm=raw[1],
                 z_smooth_mm=raw[2], vx_smooth_mm_s=v[0], vy_smooth_mm_s=v[1],
