@@ -176,14 +176,15 @@ def _kernel(radius: int) -> np.ndarray:
 def foreground_mask(
     frame: np.ndarray, model: BackgroundModel, config: SegmentationConfig
 ) -> np.ndarray:
-    """(H, W) uint8 mask (0/1) of the pixels that differ from the background, cleaned."""
+    """(H, W) uint8 mask (0/255) of the pixels that differ from the background, cleaned."""
     if config.polarity == "dark":
         diff = cv2.subtract(model.background_dn, frame)
     elif config.polarity == "bright":
         diff = cv2.subtract(frame, model.background_dn)
     else:
         diff = cv2.absdiff(frame, model.background_dn)
-    mask = np.greater(diff, threshold_dn(model, config)).view(np.uint8)
+    # diff > threshold ⇔ diff > floor(threshold) for integer differences.
+    mask = cv2.compare(diff, float(np.floor(threshold_dn(model, config))), cv2.CMP_GT)
     if config.opening_radius_px > 0:
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _kernel(config.opening_radius_px))
     if config.closing_radius_px > 0:
@@ -274,16 +275,21 @@ def _measure_component(
     model: BackgroundModel,
     labels: np.ndarray,
     label: int,
-    stat: np.ndarray,
+    box: tuple[int, int, int, int],
     config: SegmentationConfig,
 ) -> list[dict[str, object]]:
+    """Detections (usually one) of the component ``label`` with bounding box ``(x, y, w, h)``;
+    none when it has fewer than ``min_pixels``."""
     height, width = frame.shape
-    x0, y0, w, h, count = (int(s) for s in stat)
+    x0, y0, w, h = box
     rx0, ry0 = max(x0 - _ROI_PAD_PX, 0), max(y0 - _ROI_PAD_PX, 0)
     rx1, ry1 = min(x0 + w + _ROI_PAD_PX, width), min(y0 + h + _ROI_PAD_PX, height)
     labels_roi = labels[ry0:ry1, rx0:rx1]
-    component = (labels_roi == label).view(np.uint8)
-    inside = component.astype(bool)
+    inside = labels_roi == label
+    count = int(np.count_nonzero(inside))
+    if count < config.min_pixels:
+        return []
+    component = inside.view(np.uint8)
     # The component and a 2 px ring of background around it (never another component).
     region = cv2.dilate(component, _DILATE, iterations=2).astype(bool) & (
         inside | (labels_roi == 0)
@@ -373,15 +379,34 @@ def segment_frame(
 ) -> list[dict[str, object]]:
     """Detections of one (H, W) frame as row mappings (without the identifying columns)."""
     mask = foreground_mask(frame, model, config)
-    n_labels, labels, stats, _ = cv2.connectedComponentsWithStats(
-        mask, connectivity=8, ltype=cv2.CV_32S
-    )
+    _, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
     rows = []
-    for label in range(1, n_labels):
-        if stats[label, cv2.CC_STAT_AREA] < config.min_pixels:
-            continue
-        rows.extend(_measure_component(frame, model, labels, label, stats[label], config))
+    for label, box in _component_boxes(mask, labels):
+        if box[2] * box[3] >= config.min_pixels:
+            rows.extend(_measure_component(frame, model, labels, label, box, config))
     return rows
+
+
+def _component_boxes(
+    mask: np.ndarray, labels: np.ndarray
+) -> list[tuple[int, tuple[int, int, int, int]]]:
+    """``(label, (x, y, w, h))`` of every 8-connected component, by label (raster order).
+
+    The box of a component is that of its outer boundary (``cv2.findContours``, which follows
+    8-connected foreground like the labelling); this costs a fraction of the statistics pass of
+    ``cv2.connectedComponentsWithStats`` over every pixel of the frame.
+    """
+    outlines, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hierarchy is None:
+        return []
+    boxes = []
+    for outline, link in zip(outlines, hierarchy[0], strict=True):
+        if link[3] >= 0:  # the boundary of a hole
+            continue
+        u, v = outline[0, 0]
+        boxes.append((int(labels[v, u]), tuple(int(b) for b in cv2.boundingRect(outline))))
+    boxes.sort()
+    return boxes
 
 
 def segment_frames(
