@@ -101,6 +101,8 @@ def _check_config(config: SynthConfig) -> None:
         raise InputError(f"is {config.bit_depth}", field="bit_depth", expected=str(BIT_DEPTHS))
     if not 0 <= config.noise_sigma < 0.5:
         raise InputError(f"is {config.noise_sigma}", field="noise_sigma", expected="in [0, 0.5)")
+    if not config.clean_gap_px >= 0:
+        raise InputError(f"is {config.clean_gap_px}", field="clean_gap_px", expected="≥ 0")
 
 
 def plan_experiment(experiment_id: str, config: SynthConfig, seed: int) -> ExperimentPlan:
@@ -151,6 +153,9 @@ def plan_experiment(experiment_id: str, config: SynthConfig, seed: int) -> Exper
             duration_s=config.frames / config.fps,
             working_point_mm=working_point(config.working_distance_mm),
             speed_range_m_s=config.speed_range_m_s,
+            frames=config.frames,
+            hull_vertices_mm=[np.asarray(shape.mesh.vertices) for shape in shapes],
+            gap_px=config.clean_gap_px * config.size_px / 1024.0,
         )
     )
     low, high = config.density_range_g_cm3

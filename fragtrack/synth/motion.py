@@ -7,20 +7,25 @@ its speed in the 40 ms of a 500-frame recording).
 
 Trajectories are planned so that every fragment passes through the working volume in the
 middle of the common field of view at a drawn time; fast fragments enter and leave the view
-during the recording. Spin by scenario: ``clean`` none, ``overlap``/``shadow``/``dust`` slow
-(1–5 rad/s), ``rotating`` fast (100–300 rad/s: 4–12 rad, i.e. 0.6–1.9 turns, in 500 frames at
-12,500 fps; 0.5–1.4° per frame). Fragments never interpenetrate: the bounding spheres of any
-two stay apart for the whole recording.
+during the recording. In ``clean`` the silhouettes of any two fragments also stay at least a
+gap apart in every camera in every frame (:mod:`fragtrack.synth.clearance`): the scenario of
+separated, non-overlapping fragments for background subtraction. Spin by scenario: ``clean``
+none, ``overlap``/``shadow``/``dust`` slow (1–5 rad/s), ``rotating`` fast (100–300 rad/s:
+4–12 rad, i.e. 0.6–1.9 turns, in 500 frames at 12,500 fps; 0.5–1.4° per frame). Fragments
+never interpenetrate: the bounding spheres of any two stay apart for the whole recording.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from fragtrack.camera import project
 from fragtrack.errors import GeometryError, InputError
 from fragtrack.records import Rig
+from fragtrack.synth.clearance import Outline, hull, outline, separation_px
 from fragtrack.synth.rig import GRAVITY_RIG_MM_S2, rotation_about
 from fragtrack.synth.shapes import random_rotation
 
@@ -34,6 +39,18 @@ SPIN_RANGES_RAD_S: dict[str, tuple[float, float]] = {
 SCENARIOS = tuple(SPIN_RANGES_RAD_S)
 _CLEARANCE_MM = 1.0
 _MAX_TRIES = 200
+_CLEAN_TRIES = 100
+"""Tries per fragment in ``clean`` before the whole plan is drawn again."""
+_CLEAN_RESTARTS = 40
+_INNER_SHRINK = 0.95
+"""Barrel distortion shrinks the image by < 2 % in the corners; 5 % keeps the inner bound safe."""
+_PHI = (1.0 + 5.0**0.5) / 2.0
+_ICOSAHEDRON = np.array(
+    [[0.0, a, b * _PHI] for a in (-1.0, 1.0) for b in (-1.0, 1.0)]
+    + [[a, b * _PHI, 0.0] for a in (-1.0, 1.0) for b in (-1.0, 1.0)]
+    + [[b * _PHI, 0.0, a] for a in (-1.0, 1.0) for b in (-1.0, 1.0)]
+) / (_PHI**2 / 3.0**0.5)
+"""(12, 3) icosahedron of unit inradius: scaled by R it contains the ball of radius R."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,6 +134,9 @@ def plan_trajectories(
     working_point_mm: np.ndarray,
     speed_range_m_s: tuple[float, float] = (0.5, 5.0),
     working_half_size_mm: float = 35.0,
+    frames: int = 500,
+    hull_vertices_mm: list[np.ndarray] | None = None,
+    gap_px: float = 8.0,
 ) -> list[Trajectory]:
     """Plan one trajectory per fragment.
 
@@ -127,7 +147,12 @@ def plan_trajectories(
     (alternating cameras between pairs) at the same time, just in front of or behind it, with
     the same velocity component along that line, so that their silhouettes overlap in that view
     while they stay apart in space. In ``rotating`` the speeds are kept below 1.5 m/s so that
-    the fragments stay in view for most of the recording.
+    the fragments stay in view for most of the recording. In ``clean`` the same draws are
+    accepted only when the new fragment's silhouette stays ``gap_px`` or more away from every
+    placed fragment's in both cameras in every one of the ``frames`` frames (checked on the
+    projected convex hulls, :mod:`fragtrack.synth.clearance`); the largest fragments are placed
+    first, and a fragment that finds no place in 100 draws makes the whole plan start again
+    (the same sizes, new draws). Fragments may enter and leave the view.
 
     Parameters
     ----------
@@ -146,10 +171,22 @@ def plan_trajectories(
         Range of initial speeds.
     working_half_size_mm : float
         Half size of the cube the fragments pass through.
+    frames : int
+        Frames in ``duration_s``, at ``t = i · duration_s / frames`` (``clean`` checks each).
+    hull_vertices_mm : list of (V, 3) ndarray, optional
+        Each fragment's mesh vertices in its object frame (``clean``); without them a
+        fragment is its bounding ball (an icosahedron around it), which is more conservative.
+    gap_px : float
+        Smallest distance between two silhouettes in either camera (``clean``), pixels.
 
     Returns
     -------
     list of Trajectory
+
+    Raises
+    ------
+    GeometryError
+        When the fragments cannot be placed (too many or too large for the working volume).
     """
     if scenario not in SPIN_RANGES_RAD_S:
         raise InputError(f"is {scenario!r}", field="scenario", expected=str(list(SCENARIOS)))
@@ -162,6 +199,26 @@ def plan_trajectories(
         high = max(low, min(high, 1.5))
     spin_low, spin_high = SPIN_RANGES_RAD_S[scenario]
     centre = np.asarray(working_point_mm, dtype=np.float64)
+    if scenario == "clean":
+        if int(frames) != frames or frames < 1:
+            raise InputError(f"is {frames}", field="frames", expected="an integer ≥ 1")
+        if hull_vertices_mm is not None and len(hull_vertices_mm) != len(radii_mm):
+            raise InputError(
+                f"has {len(hull_vertices_mm)} entries",
+                field="hull_vertices_mm",
+                expected=f"one per fragment ({len(radii_mm)})",
+            )
+        if not gap_px >= 0:
+            raise InputError(f"is {gap_px}", field="gap_px", expected="≥ 0")
+        times = np.arange(int(frames)) * (duration_s / int(frames))
+        bodies = [
+            (_ICOSAHEDRON * radius, float(radius))
+            if hull_vertices_mm is None
+            else hull(hull_vertices_mm[index])
+            for index, radius in enumerate(radii_mm)
+        ]
+        draw = _free_draw(rng, centre, working_half_size_mm, (low, high), duration_s)
+        return _plan_clean(rig, radii_mm, bodies, times, duration_s, draw, float(gap_px))
     planned: list[Trajectory] = []
     for index, radius in enumerate(radii_mm):
         for _ in range(_MAX_TRIES):
@@ -207,3 +264,126 @@ def plan_trajectories(
                 " (too many or too large fragments for the working volume)"
             )
     return planned
+
+
+def _free_draw(
+    rng: np.random.Generator,
+    centre: np.ndarray,
+    half_size_mm: float,
+    speeds_m_s: tuple[float, float],
+    duration_s: float,
+) -> Callable[[], Trajectory]:
+    """A function drawing one non-spinning trajectory through the working volume."""
+
+    def draw() -> Trajectory:
+        t_cross = rng.uniform(0.15, 0.85) * duration_s
+        velocity = _direction(rng, 60.0) * rng.uniform(*speeds_m_s) * 1000.0
+        point = centre + rng.uniform(-half_size_mm, half_size_mm, 3)
+        velocity = velocity - GRAVITY_RIG_MM_S2 * t_cross  # back to t = 0
+        return Trajectory(
+            position0_mm=point - velocity * t_cross - 0.5 * GRAVITY_RIG_MM_S2 * t_cross**2,
+            velocity0_mm_s=velocity,
+            rotation0=random_rotation(rng),
+            omega_rad_s=np.zeros(3),
+            gravity_mm_s2=GRAVITY_RIG_MM_S2.copy(),
+        )
+
+    return draw
+
+
+@dataclass(frozen=True, eq=False)
+class _Footprint:
+    """One fragment in one camera over the recording: centre, inner disc, outline."""
+
+    uv: np.ndarray  # (F, 2) projected centre of mass
+    inside: np.ndarray  # (F,) centre in the image, in front of the camera
+    inner_px: np.ndarray  # (F,) radius of a disc the silhouette surely covers
+    outline: Outline | None
+
+
+def _footprints(
+    rig: Rig, trajectory: Trajectory, inner_mm: float, times: np.ndarray
+) -> list[_Footprint]:
+    centres = trajectory.position(times)
+    result = []
+    for camera in rig.cameras:
+        uv, depth = project(camera, centres, return_depth=True)
+        inside = (
+            (depth > 0)
+            & (uv[:, 0] >= 0)
+            & (uv[:, 0] <= camera.width - 1)
+            & (uv[:, 1] >= 0)
+            & (uv[:, 1] <= camera.height - 1)
+        )
+        with np.errstate(divide="ignore"):
+            inner = _INNER_SHRINK * min(camera.fx, camera.fy) * inner_mm / np.abs(depth)
+        result.append(_Footprint(uv, inside, inner, None))
+    return result
+
+
+def _surely_touch(a: _Footprint, b: _Footprint, gap_px: float) -> bool:
+    """Whether the discs the two silhouettes cover come within the gap in some frame."""
+    both = a.inside & b.inside
+    if not both.any():
+        return False
+    distance = np.linalg.norm(a.uv[both] - b.uv[both], axis=1)
+    return bool(np.any(distance - a.inner_px[both] - b.inner_px[both] < gap_px))
+
+
+def _plan_clean(
+    rig: Rig,
+    radii_mm: list[float],
+    bodies: list[tuple[np.ndarray, float]],
+    times: np.ndarray,
+    duration: float,
+    draw: Callable[[], Trajectory],
+    gap_px: float,
+) -> list[Trajectory]:
+    """Place fragments, largest first, so that no two silhouettes come within ``gap_px``."""
+    order = sorted(range(len(radii_mm)), key=lambda index: -radii_mm[index])
+    for _ in range(_CLEAN_RESTARTS):
+        planned: dict[int, Trajectory] = {}
+        views: dict[int, list[_Footprint]] = {}
+        for index in order:
+            vertices, inner_mm = bodies[index]
+            for _ in range(_CLEAN_TRIES):
+                candidate = draw()
+                if not all(
+                    _min_distance(candidate, other, duration)
+                    > radii_mm[index] + radii_mm[j] + _CLEARANCE_MM
+                    for j, other in planned.items()
+                ):
+                    continue
+                feet = _footprints(rig, candidate, inner_mm, times)
+                if any(
+                    _surely_touch(mine, theirs, gap_px)
+                    for other in views.values()
+                    for mine, theirs in zip(feet, other, strict=True)
+                ):
+                    continue
+                centres = candidate.position(times)
+                feet = [
+                    _Footprint(
+                        foot.uv,
+                        foot.inside,
+                        foot.inner_px,
+                        outline(camera, vertices, candidate.rotation0, centres),
+                    )
+                    for foot, camera in zip(feet, rig.cameras, strict=True)
+                ]
+                if all(
+                    separation_px(mine.outline, theirs.outline).min() >= gap_px
+                    for other in views.values()
+                    for mine, theirs in zip(feet, other, strict=True)
+                ):
+                    planned[index] = candidate
+                    views[index] = feet
+                    break
+            else:
+                break
+        else:
+            return [planned[index] for index in range(len(radii_mm))]
+    raise GeometryError(
+        f"could not place {len(radii_mm)} fragments with {gap_px:g} px between their"
+        f" silhouettes in {_CLEAN_RESTARTS} plans (too many or too large for the view)"
+    )
