@@ -1,31 +1,67 @@
-"""Prefect overhead: an archive of small experiments in-process, on Prefect, and re-run.
+"""Prefect overhead: an archive of small synthetic experiments in-process, on Prefect, re-run.
 
-The work per experiment is what the experiment flow runs today: digest the folder, validate it
-(``open_experiment``, store its description), track it (``fragtrack.pipeline.track_experiment``,
-store the four tables), record the manifest entries. The same step functions run in-process
-(``tasks.steps.execute_step``) and as the archive flow on a local Prefect test server; then
-the unchanged archive runs again (everything cached).
+The archive is written by :func:`fragtrack.synth.archive.synthesize_archive` (default 26
+experiments, 2 fragments, 40 frames of 256×256 px): small, but every stage does real work
+(background, segmentation, matching, triangulation, tracking, hull/volume/GLB per fragment,
+export). The same archive runs
 
-Usage: ``.venv/bin/python -m benchmarks.bench_orchestration [--experiments 26]``
+1. in-process: :func:`fragtrack.commands.run.run_in_process`, what ``fragtrack run
+   --in-process`` calls (no Prefect);
+2. as the archive flow on a local Prefect server (SQLite), into a fresh store;
+3. as the archive flow again, unchanged (everything cached).
+
+Usage: ``.venv/bin/python -m benchmarks.bench_orchestration [--experiments 26] [--archive DIR]``
+(``--archive`` keeps the synthesized archive in DIR and reuses it on the next call).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
+import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 
+def _archive(folder: Path, args: argparse.Namespace) -> float:
+    """Synthesize the archive into ``folder`` unless it is there; returns the seconds spent."""
+    from fragtrack.config import SynthConfig
+    from fragtrack.io.archive import discover_experiments
+    from fragtrack.synth.archive import synthesize_archive
+
+    if folder.is_dir() and len(discover_experiments(folder)) == args.experiments:
+        return 0.0
+    shutil.rmtree(folder, ignore_errors=True)
+    synth = dataclasses.replace(
+        SynthConfig(),
+        experiments=args.experiments,
+        fragments=args.fragments,
+        frames=args.frames,
+        size_px=args.size,
+        seed=11,
+        board_views=1,
+        sphere_views=1,
+        background_frames=3,
+    )
+    start = time.perf_counter()
+    synthesize_archive(folder, synth)
+    return time.perf_counter() - start
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--experiments", type=int, default=26)
+    parser.add_argument("--fragments", type=int, default=2)
+    parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--size", type=int, default=256)
     parser.add_argument("--max-concurrent", type=int, default=4)
+    parser.add_argument("--archive", type=Path, help="keep (and reuse) the archive here")
     args = parser.parse_args(argv)
     home = tempfile.mkdtemp(prefix="fragtrack-bench-prefect-")
-    os.environ.setdefault("PREFECT_HOME", home)
+    os.environ["PREFECT_HOME"] = home
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     os.environ.setdefault("DO_NOT_TRACK", "1")
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
@@ -33,81 +69,62 @@ def main(argv: list[str] | None = None) -> int:
     from prefect.testing.utilities import prefect_test_harness
 
     from flows.archive import archive_flow
-    from flows.experiment import experiment_id_of
+    from fragtrack.commands.run import run_in_process
     from fragtrack.config import PipelineConfig
-    from fragtrack.io.archive import discover_experiments
-    from fragtrack.io.manifest import digest_path
+    from fragtrack.io.manifest import read_manifest
     from fragtrack.io.store import ArtifactStore
-    from tasks.steps import execute_step
-    from tasks.track import track_step, tracking_config
-    from tasks.validate import validate_experiment
-    from tests.flows.tiny_archive import write_experiment
 
-    with tempfile.TemporaryDirectory(prefix="fragtrack-bench-") as tmp:
-        root = Path(tmp)
-        archive = root / "archive"
-        for index in range(args.experiments):
-            write_experiment(archive / f"exp-{index:03d}", f"exp-{index:03d}")
-        folders = discover_experiments(archive)
+    try:
+        with tempfile.TemporaryDirectory(prefix="fragtrack-bench-") as tmp:
+            root = Path(tmp)
+            archive = args.archive or root / "archive"
+            synth_s = _archive(archive, args)
 
-        store = ArtifactStore(root / "store-inprocess")
-        start = time.perf_counter()
-        config = tracking_config(PipelineConfig())
-        for folder in folders:
-            experiment_id = experiment_id_of(folder)
-            digests = {"experiment": digest_path(folder)}
-            validated = execute_step(
-                validate_experiment,
-                stage="validate",
-                store=store,
-                experiment_id=experiment_id,
-                input_digests=digests,
-                source=str(folder),
-                inputs={"experiment_dir": str(folder), "experiment_id": experiment_id},
-            )
-            execute_step(
-                track_step,
-                stage="track",
-                store=store,
-                experiment_id=experiment_id,
-                config=config,
-                input_digests={**digests, **validated["outputs"]},
-                source=str(folder),
-                inputs={
-                    "experiment_dir": str(folder),
-                    "experiment_id": experiment_id,
-                    "config": config,
-                    "chunk_size": 100,
-                },
-            )
-        in_process = time.perf_counter() - start
-
-        start = time.perf_counter()
-        with prefect_test_harness(server_startup_timeout=120):
-            server = time.perf_counter() - start
-            store_url = str(root / "store-prefect")
             start = time.perf_counter()
-            first = archive_flow(
-                archive_url=str(archive), store_url=store_url, max_concurrent=args.max_concurrent
+            failed = run_in_process(
+                str(archive), ArtifactStore(root / "store-inprocess"), PipelineConfig(), quiet=True
             )
-            first_s = time.perf_counter() - start
+            in_process = time.perf_counter() - start
+            assert not failed, failed
+
             start = time.perf_counter()
-            second = archive_flow(
-                archive_url=str(archive), store_url=store_url, max_concurrent=args.max_concurrent
-            )
-            second_s = time.perf_counter() - start
-    assert first["completed"] == second["completed"] == args.experiments
+            with prefect_test_harness(server_startup_timeout=120):
+                server = time.perf_counter() - start
+                store_url = str(root / "store-prefect")
+                start = time.perf_counter()
+                first = archive_flow(
+                    archive_url=str(archive),
+                    store_url=store_url,
+                    max_concurrent=args.max_concurrent,
+                )
+                first_s = time.perf_counter() - start
+                start = time.perf_counter()
+                second = archive_flow(
+                    archive_url=str(archive),
+                    store_url=store_url,
+                    max_concurrent=args.max_concurrent,
+                )
+                second_s = time.perf_counter() - start
+            store = ArtifactStore(store_url)
+            manifest = read_manifest(store, "exp-000")
+            tasks = len(manifest.entries) - 1  # the run's own entry is no task
+    finally:
+        shutil.rmtree(home, ignore_errors=True)
     n = args.experiments
-    print(f"experiments: {n}, max_concurrent: {args.max_concurrent}")
+    assert first["completed"] == n, first
+    assert second["completed"] == n and all(row["cached"] for row in second["results"])
     print(
-        f"in-process:            {in_process:7.2f} s  ({1000 * in_process / n:6.1f} ms/experiment)"
+        f"experiments: {n} ({args.fragments} fragments, {args.frames} frames of "
+        f"{args.size}² px), max_concurrent: {args.max_concurrent}, tasks per experiment: "
+        f"{tasks}" + (f", synthesized in {synth_s:.1f} s" if synth_s else "")
     )
-    print(f"prefect server start:  {server:7.2f} s  (once per session, not counted below)")
-    print(f"prefect first run:     {first_s:7.2f} s  ({1000 * first_s / n:6.1f} ms/experiment)")
-    print(f"prefect rerun (cached):{second_s:7.2f} s  ({1000 * second_s / n:6.1f} ms/experiment)")
-    overhead = (first_s - in_process) / n
-    print(f"prefect overhead:      {1000 * overhead:7.1f} ms/experiment")
-    print(f"rerun / first run:     {100 * second_s / first_s:7.1f} %")
+    print(f"in-process:             {in_process:7.2f} s  ({in_process / n:6.3f} s/experiment)")
+    print(f"prefect server start:   {server:7.2f} s  (once, not counted below)")
+    print(f"prefect first run:      {first_s:7.2f} s  ({first_s / n:6.3f} s/experiment)")
+    print(f"prefect rerun (cached): {second_s:7.2f} s  ({second_s / n:6.3f} s/experiment)")
+    print(f"prefect overhead:       {100 * (first_s - in_process) / in_process:7.1f} %")
+    print(f"rerun / first run:      {100 * second_s / first_s:7.1f} %")
+    print(f"load average at the end: {os.getloadavg()}")
     return 0
 
 
