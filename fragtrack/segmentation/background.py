@@ -270,6 +270,13 @@ def _pieces(
     return out
 
 
+def _subsample(values: np.ndarray) -> np.ndarray:
+    """A regular subsample of at most ~2 × ``_MEDIAN_SAMPLES`` values: plenty for a median."""
+    if len(values) > _MEDIAN_SAMPLES:
+        return values[:: len(values) // _MEDIAN_SAMPLES]
+    return values
+
+
 def _measure_component(
     frame: np.ndarray,
     model: BackgroundModel,
@@ -303,14 +310,12 @@ def _measure_component(
         # Either polarity: |difference| on the component, which may be partly darker and
         # partly brighter; outside it the difference with the component's dominant sign, so
         # that the noise of the background ring stays zero-mean in the moments below.
-        dominant = 1.0 if float(np.median(signed[inside])) >= 0 else -1.0
+        dominant = 1.0 if float(np.median(_subsample(signed[inside]))) >= 0 else -1.0
         diff = np.where(inside, np.abs(signed), dominant * signed)
     # The fragment's own contrast: the median over its core (the component less its rim), so
     # that edge pixels, which are partly background, do not pull it down.
     core = cv2.erode(component, _DILATE).astype(bool)
-    core_values = diff[core]
-    if len(core_values) > _MEDIAN_SAMPLES:  # the median of a regular subsample is plenty
-        core_values = core_values[:: len(core_values) // _MEDIAN_SAMPLES]
+    core_values = _subsample(diff[core])
     level = float(np.median(core_values)) if len(core_values) else float(diff[inside].max())
     if level > 0:
         coverage = np.where(region, diff / level, 0.0)
