@@ -5,13 +5,16 @@ Prints, for each figure, the measured value, the target and PASS/FAIL:
 - real: OpenCV's stereo sample (``shared/data/opencv_stereo``), left camera against OpenCV's
   published calibration, with our adaptive sub-pixel window and with OpenCV's 11-px window;
   the rig of the pair from ``cv2.stereoCalibrate`` with its epipolar RMS;
-- synthetic intrinsics: the foundation's board (9×6, 6 mm) rendered through both cameras of the
-  paper-like rig (``make_rig``) for several seeds and view counts; also the true corners with
-  0.1 px (2D RMS) Gaussian noise;
+- synthetic intrinsics: the board of ``fragtrack synth`` (``writer.BOARD``, 23×16 corners of
+  3 mm, views of ``NARROW_FIELD_DESIGN``; ``--board chessboard:9x6 --square-mm 6 --design
+  foundation`` gives the foundation's) rendered through both cameras of the paper-like rig
+  (``make_rig``) for several seeds and view counts; also the true corners of the same design's
+  poses with 0.1 px (2D RMS) Gaussian noise;
 - synthetic rig: the sphere target (12 spheres of 13.09 mm) in 1 or several positions, with the
   true intrinsics and end to end (intrinsics from the rendered boards).
 
 Run: ``.venv/bin/python -m benchmarks.bench_calibration [--seeds 3] [--views 16 36]``.
+``--noise-only`` skips the rendering (true corners + noise only; fast, for comparing designs).
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from fragtrack.camera import project, relative_pose
 from fragtrack.io.calibration_report import read_target_image
 from fragtrack.synth import targets
 from fragtrack.synth.rig import make_rig
+from fragtrack.synth.writer import BOARD
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "opencv_stereo"
 VIEWS = ("01", "02", "03", "04", "05", "06", "07", "08", "09", "11", "12", "13", "14")
@@ -101,17 +105,30 @@ def real() -> None:
         _line("stereo baseline", stereo.scale["baseline_mm"], None, "mm")
 
 
+DESIGNS = {"narrow": targets.NARROW_FIELD_DESIGN, "foundation": targets.ViewDesign()}
+
+
 def _true_corner_views(
-    camera, board: targets.BoardSpec, n_views: int, rng, noise_px: float
+    camera, board: targets.BoardSpec, n_views: int, rng, noise_px: float, design
 ) -> list[np.ndarray]:
-    grid = [(a, b) for a in (0.25, 0.5, 0.75) for b in (0.25, 0.5, 0.75)]
     local = camera.with_pose(np.eye(3), np.zeros(3))
     out = []
-    for index in range(n_views):
-        pose = targets._sample_board_pose(camera, board, rng, grid[index % 9], 45.0)
+    for pose in targets.sample_view_poses(camera, board, n_views, rng, design):
         truth = project(local.with_pose(pose[:3, :3], pose[:3, 3]), board.object_points())
         out.append(truth + rng.normal(0.0, noise_px / np.sqrt(2), truth.shape))
     return out
+
+
+def _detection_errors(views, points) -> np.ndarray:
+    """(M, 2) detected − true corners of all found views (OpenCV may number from the far end)."""
+    errors = []
+    for view, found in zip(views, points, strict=True):
+        if found is None:
+            continue
+        if np.abs(found - view.corners_px).max() > 3.0:
+            found = found[::-1]
+        errors.append(found - view.corners_px)
+    return np.vstack(errors)
 
 
 def _intrinsic_errors(result, camera, points) -> list[float]:
@@ -122,33 +139,44 @@ def _intrinsic_errors(result, camera, points) -> list[float]:
         residual_distortion_px(est, camera),
         residual_distortion_px(est, camera, within=np.vstack([p for p in points if p is not None])),
         max(result.std["cx"], result.std["cy"]),
+        100 * max(result.std["fx"] / camera.fx, result.std["fy"] / camera.fy),
     ]
 
 
-def synthetic(seeds: int, view_counts: list[int], board: targets.BoardSpec) -> None:
+def synthetic(
+    seeds: int,
+    view_counts: list[int],
+    board: targets.BoardSpec,
+    design: targets.ViewDesign,
+    noise_only: bool = False,
+) -> None:
     print(
         f"Synthetic intrinsics: {board.pattern} {board.cols}×{board.rows}, {board.square_mm} mm, "
-        "make_rig cameras (1024², f≈2600)"
+        f"make_rig cameras (1024², f≈2600), {design}"
     )
     for n_views in view_counts:
-        rendered, noisy, timings = [], [], []
+        rendered, noisy, timings, detection = [], [], [], []
         for seed in range(seeds):
             rig = make_rig(np.random.default_rng(seed))
             for camera in rig.cameras:
-                start = time.perf_counter()
-                views = targets.render_board_views(
-                    camera, board, n_views, np.random.default_rng([seed, 1])
-                )
-                timings.append((time.perf_counter() - start) / n_views)
-                points = [detect_board(v.image, board) for v in views]
-                result = calibrate_intrinsics(points, board, (camera.width, camera.height))
-                rendered.append(_intrinsic_errors(result, camera, points))
+                if not noise_only:
+                    start = time.perf_counter()
+                    views = targets.render_board_views(
+                        camera, board, n_views, np.random.default_rng([seed, 1]), design=design
+                    )
+                    timings.append((time.perf_counter() - start) / n_views)
+                    points = [detect_board(v.image, board) for v in views]
+                    detection.append(_detection_errors(views, points))
+                    result = calibrate_intrinsics(points, board, (camera.width, camera.height))
+                    rendered.append(_intrinsic_errors(result, camera, points))
                 corners = _true_corner_views(
-                    camera, board, n_views, np.random.default_rng([seed, 2]), 0.1
+                    camera, board, n_views, np.random.default_rng([seed, 2]), 0.1, design
                 )
                 result = calibrate_intrinsics(corners, board, (camera.width, camera.height))
                 noisy.append(_intrinsic_errors(result, camera, corners))
         for label, rows in (("rendered images", rendered), ("true corners + 0.1 px", noisy)):
+            if not rows:
+                continue
             worst = np.max(np.array(rows), axis=0)
             print(f" {n_views} views, {label}, worst of {len(rows)} cameras:")
             _line("focal error (%)", worst[0], 0.1, "%")
@@ -156,7 +184,12 @@ def synthetic(seeds: int, view_counts: list[int], board: targets.BoardSpec) -> N
             _line("residual distortion (max over image)", worst[2], 0.05, "px")
             _line("residual distortion (max where the points are)", worst[3], 0.05, "px")
             _line("largest σ(cx), σ(cy) from the adjustment", worst[4], None, "px")
-        print(f"  rendering: {np.mean(timings):.2f} s per 1024² board view")
+            _line("largest σ(fx)/fx, σ(fy)/fy (%)", worst[5], None, "%")
+        if detection:
+            errors = np.vstack(detection)
+            rms = float(np.sqrt(np.mean(np.sum(errors**2, axis=1))))
+            _line("corner detection RMS (2D), rendered", rms, None, "px")
+            print(f"  rendering: {np.mean(timings):.2f} s per 1024² board view")
 
 
 def _rig_errors(result, rig) -> tuple[float, float, float]:
@@ -169,7 +202,13 @@ def _rig_errors(result, rig) -> tuple[float, float, float]:
     )
 
 
-def synthetic_rig(seeds: int, n_positions: int, board_views: int, board: targets.BoardSpec) -> None:
+def synthetic_rig(
+    seeds: int,
+    n_positions: int,
+    board_views: int,
+    board: targets.BoardSpec,
+    design: targets.ViewDesign,
+) -> None:
     print(f"Synthetic rig: 12 spheres of {DIAMETER} mm, make_rig, {seeds} seeds")
     rows: dict[str, list[tuple[float, float, float]]] = {}
     for seed in range(seeds):
@@ -182,7 +221,7 @@ def synthetic_rig(seeds: int, n_positions: int, board_views: int, board: targets
         estimated = []
         for camera in rig.cameras:
             views = targets.render_board_views(
-                camera, board, board_views, np.random.default_rng([seed, 1])
+                camera, board, board_views, np.random.default_rng([seed, 1]), design=design
             )
             points = [detect_board(v.image, board) for v in views]
             estimated.append(
@@ -220,20 +259,30 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--positions", type=int, default=4)
     parser.add_argument(
         "--board",
-        default="chessboard:9x6",
-        help="synthetic board PATTERN:COLSxROWS (6 mm pitch); the foundation's is chessboard:9x6",
+        default=f"{BOARD.pattern}:{BOARD.cols}x{BOARD.rows}",
+        help="synthetic board PATTERN:COLSxROWS (default: fragtrack synth's; the foundation's "
+        "was chessboard:9x6 of 6 mm)",
     )
+    parser.add_argument("--square-mm", type=float, default=BOARD.square_mm)
+    parser.add_argument(
+        "--design",
+        choices=sorted(DESIGNS),
+        default="narrow",
+        help="view design: NARROW_FIELD_DESIGN (fragtrack synth's) or the foundation's",
+    )
+    parser.add_argument("--noise-only", action="store_true", help="no rendering (intrinsics)")
     parser.add_argument("--skip-real", action="store_true")
     parser.add_argument("--only", choices=("intrinsics", "rig"), help="one synthetic part only")
     args = parser.parse_args(argv)
-    board = parse_board(args.board, 6.0)
+    board = parse_board(args.board, args.square_mm)
+    design = DESIGNS[args.design]
     start = time.perf_counter()
     if not args.skip_real:
         real()
     if args.only != "rig":
-        synthetic(args.seeds, args.views, board)
+        synthetic(args.seeds, args.views, board, design, args.noise_only)
     if args.only != "intrinsics":
-        synthetic_rig(args.seeds, args.positions, max(args.views), board)
+        synthetic_rig(args.seeds, args.positions, max(args.views), board, design)
     print(f"total {time.perf_counter() - start:.0f} s")
     return 0
 

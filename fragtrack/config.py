@@ -220,9 +220,16 @@ class ShapeConfig:
     band: Literal["linear", "exact"] = "linear"
     """The ±band volumes: first order in the offset (hull area × depth / f per pixel, one
     boolean) or from hulls of the offset contours (three booleans)."""
-    hull_centre: bool = True
-    """Replace a fragment's silhouette-centroid points by the hull's centre of mass
-    (:mod:`fragtrack.shape.centre`) and re-smooth its motion from them."""
+    hull_centre: Literal["off", "drift", "full"] = "drift"
+    """With a hull, correct a fragment's triangulated silhouette centroids by the bias that the
+    hull predicts for them (:mod:`fragtrack.shape.centre`) and re-smooth its motion: ``drift``
+    removes the bias's change along the track (the mean offset stays the silhouette's),
+    ``full`` moves the centres to the hull's centroid, ``off`` keeps the silhouette centre."""
+    centre_rounds: int = 4
+    """Re-cuts of the hull along its own corrected path before the final correction (each
+    removes part of the drift the first hull inherits from the silhouette track)."""
+    centre_relaxation: float = 2.0
+    """Step factor of those rounds (1 converges slowly; 4 oscillated on measured tracks)."""
 
 
 @dataclass(frozen=True)

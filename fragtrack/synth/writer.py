@@ -42,7 +42,12 @@ from fragtrack.synth.experiment import (
 from fragtrack.synth.rig import GRAVITY_RIG_MM_S2
 
 Progress = Callable[[int], None]
-BOARD = targets.BoardSpec(pattern="chessboard", cols=9, rows=6, square_mm=6.0)
+BOARD = targets.BoardSpec(pattern="chessboard", cols=23, rows=16, square_mm=3.0)
+"""The calibration board: 23 × 16 inner corners of 3 mm (69 × 45 mm of pattern), dense enough
+that 36 views give f ≈ 2600 px on 1024² its principal point to ~0.5 px σ at 0.1 px corner noise
+(the foundation's 9 × 6 of 6 mm: ~2 px; benchmarks/RESULTS.md, Calibration)."""
+BOARD_VIEWS = targets.NARROW_FIELD_DESIGN
+"""Views of the board: tilts 30–60°, rolls 0/90/180/270° ± 15°, pattern 1.0–1.4 × the image."""
 SPHERE_DIAMETER_MM = 13.09
 SPHERE_VOLUME_MM = (110.0, 110.0, 110.0)
 """Box the 12 sphere centres are drawn in (about the common field of view of 120 mm)."""
@@ -168,6 +173,7 @@ def _write_targets(folder: Path, plan: ExperimentPlan) -> dict[str, Any]:
             rng,
             bit_depth=config.bit_depth,
             noise_sigma=config.noise_sigma,
+            design=BOARD_VIEWS,
         )
         entries = []
         for index, view in enumerate(views):

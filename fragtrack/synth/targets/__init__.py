@@ -32,6 +32,7 @@ from fragtrack.synth.targets.board_views import (
     ViewDesign,
     _sample_board_pose,
     render_board_views,
+    sample_view_poses,
 )
 from fragtrack.synth.targets.raster import (
     BACKDROP,
@@ -69,6 +70,7 @@ __all__ = [
     "render_board_views",
     "render_sphere_image",
     "render_sphere_target",
+    "sample_view_poses",
     "sphere_target_layout",
     "sphere_target_positions",
 ]

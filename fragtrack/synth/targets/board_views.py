@@ -221,6 +221,58 @@ image side along its diagonal), so that the views reach the image corners. Chess
 found in all of these views; circle grids are not always at 60°."""
 
 
+_GRID = [(a, b) for a in (0.25, 0.5, 0.75) for b in (0.25, 0.5, 0.75)]
+"""Image positions (fractions of width, height) the board centres cycle through."""
+
+
+def _view_pose(
+    camera: Camera,
+    board: BoardSpec,
+    rng: np.random.Generator,
+    design: ViewDesign,
+    index: int,
+    order: np.ndarray,
+) -> np.ndarray:
+    """Pose of view ``index``: image position ``_GRID[order[index % 9]]``, its roll orientation."""
+    steps = design.roll_steps
+    roll_deg = 360.0 / steps * ((index + index // len(_GRID)) % steps)
+    return _sample_board_pose(
+        camera,
+        board,
+        rng,
+        _GRID[order[index % len(_GRID)]],
+        design.max_tilt_deg,
+        design.fill,
+        design.roll_jitter_deg,
+        roll_deg=roll_deg,
+        min_tilt_frac=design.min_tilt_frac,
+    )
+
+
+def sample_view_poses(
+    camera: Camera,
+    board: BoardSpec,
+    n_views: int,
+    rng: np.random.Generator,
+    design: ViewDesign | None = None,
+) -> list[np.ndarray]:
+    """The board poses of ``n_views`` views, as :func:`render_board_views` draws them.
+
+    Without rendering: for studies of a design from the true corner projections (the poses
+    differ from a rendering's with the same ``rng``, which also draws the image noise).
+
+    Returns
+    -------
+    list of (4, 4) ndarray
+        ``cam_from_board`` of each view.
+    """
+    if isinstance(n_views, bool) or int(n_views) != n_views or n_views < 1:
+        raise InputError(f"is {n_views!r}", field="n_views", expected="an integer ≥ 1")
+    design = ViewDesign() if design is None else design
+    order = rng.permutation(len(_GRID))
+    return [_view_pose(camera, board, rng, design, i, order) for i in range(int(n_views))]
+
+
 def render_board_views(
     camera: Camera,
     board: BoardSpec,
@@ -277,25 +329,12 @@ def render_board_views(
     design = ViewDesign() if design is None else design
     overrides = {"max_tilt_deg": max_tilt_deg, "fill": fill}
     design = replace(design, **{k: v for k, v in overrides.items() if v is not None})
-    grid = [(a, b) for a in (0.25, 0.5, 0.75) for b in (0.25, 0.5, 0.75)]
-    order = rng.permutation(len(grid))
+    order = rng.permutation(len(_GRID))
     local = camera.with_pose(np.eye(3), np.zeros(3))
     object_points = board.object_points()
     views = []
     for index in range(int(n_views)):
-        centre_frac = grid[order[index % len(grid)]]
-        roll_deg = 360.0 / design.roll_steps * ((index + index // len(grid)) % design.roll_steps)
-        pose = _sample_board_pose(
-            camera,
-            board,
-            rng,
-            centre_frac,
-            design.max_tilt_deg,
-            design.fill,
-            design.roll_jitter_deg,
-            roll_deg=roll_deg,
-            min_tilt_frac=design.min_tilt_frac,
-        )
+        pose = _view_pose(camera, board, rng, design, index, order)
         image = render_board_image(camera, board, pose, blur_sigma_px=blur_sigma_px)
         corners = project(local.with_pose(pose[:3, :3], pose[:3, 3]), object_points)
         pose.setflags(write=False)
