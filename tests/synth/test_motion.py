@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fragtrack.errors import GeometryError, InputError
 from fragtrack.synth.motion import SPIN_RANGES_RAD_S, plan_trajectories
 from fragtrack.synth.rig import GRAVITY_RIG_MM_S2, make_rig, working_point
 
@@ -99,3 +100,30 @@ def test_fragments_pass_the_working_volume() -> None:
     for trajectory in _plan("clean", [5.0] * 5):
         distance = np.abs(trajectory.position(times) - centre).max(axis=1).min()
         assert distance <= 35.0 + 1e-9
+
+
+def test_clean_arguments_are_checked() -> None:
+    rng = np.random.default_rng(0)
+    rig = make_rig(np.random.default_rng(1))
+    common = {"scenario": "clean", "duration_s": DURATION, "working_point_mm": working_point(300.0)}
+    with pytest.raises(InputError, match="hull_vertices_mm"):
+        plan_trajectories(rng, rig, [5.0, 6.0], hull_vertices_mm=[np.eye(3)], **common)
+    with pytest.raises(InputError, match="gap_px"):
+        plan_trajectories(rng, rig, [5.0], gap_px=-1.0, **common)
+    with pytest.raises(InputError, match="frames"):
+        plan_trajectories(rng, rig, [5.0], frames=0, **common)
+
+
+def test_clean_gives_up_when_nothing_fits() -> None:
+    rng = np.random.default_rng(0)
+    rig = make_rig(np.random.default_rng(1))
+    with pytest.raises(GeometryError, match="could not place"):
+        # five balls of 60 mm radius: each fills the 120 mm field
+        plan_trajectories(
+            rng,
+            rig,
+            [60.0] * 5,
+            scenario="clean",
+            duration_s=DURATION,
+            working_point_mm=working_point(300.0),
+        )
