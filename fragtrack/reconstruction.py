@@ -5,6 +5,14 @@ it builds the two-view hull, the volume bound and estimate, the mass and the mot
 (:mod:`fragtrack.shape.reconstruct`), writes ``meshes/<track_id>.glb`` and one row of
 ``fragments.parquet``, and a human ``report.md``. One failing fragment never fails the
 experiment: it gets status ``failed`` and the error in its row.
+
+Unless ``shape.hull_centre`` is ``off``, a fragment with a hull also gets its silhouette
+centroids corrected by the hull (:func:`fragtrack.shape.centre.registered_centres`, the hull
+re-cut along the corrected path; the row's volume and mesh stay the first hull's): its track
+rows, re-smoothed
+from those centres, are saved as ``centred_tracks/<track_id>.parquet`` and its speed and
+kinetic energy come from them; :func:`merge_centred_tracks` then puts those rows into
+``tracks.parquet`` (whose raw points stay as they were).
 """
 
 from __future__ import annotations
@@ -14,6 +22,7 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
+import numpy as np
 import pandas as pd
 
 from fragtrack.config import PipelineConfig
@@ -21,7 +30,9 @@ from fragtrack.errors import InputError
 from fragtrack.io.archive import Experiment
 from fragtrack.io.meshes import mesh_to_glb
 from fragtrack.io.store import ArtifactStore
+from fragtrack.motion import kinetic_energy_j
 from fragtrack.schema import DETECTIONS, FRAGMENTS, POINTS, TRACKS, from_records
+from fragtrack.shape.centre import registered_centres
 from fragtrack.shape.prior import ShapePrior, shipped_prior
 from fragtrack.shape.reconstruct import failed_row, fragment_inputs, reconstruct_fragment
 
@@ -100,6 +111,26 @@ def reconstruct_one(
                 },
             )
             store.write_bytes(store.experiment(experiment.experiment_id).mesh(track_id), glb)
+        centred = centred_track_key(experiment.experiment_id, track_id)
+        registered = None
+        if mesh is not None and config.shape.hull_centre != "off":
+            registered = registered_centres(
+                tables.tracks[tables.tracks["track_id"] == track_id],
+                inputs.contours_by_frame,
+                inputs.positions_mm,
+                cameras,
+                shape=config.shape,
+                motion=config.motion,
+                rounds=config.shape.centre_rounds,
+                relaxation=config.shape.centre_relaxation,
+                level="hull" if config.shape.hull_centre == "full" else "silhouette",
+                mesh=mesh,
+            )
+        if registered is not None:
+            store.write_table(centred, registered[0], TRACKS)
+            _update_motion(row, registered[0])
+        elif store.exists(centred):  # from an earlier run that had a hull
+            store.delete(centred)
         return row
     except Exception as exc:  # one failing fragment never fails the experiment
         if raise_errors:
@@ -112,6 +143,49 @@ def reconstruct_one(
             f"{type(exc).__name__}: {exc}",
             config.shape.method,
         )
+
+
+def centred_track_key(experiment_id: str, track_id: int) -> str:
+    """Store key of one fragment's track rows re-smoothed from its hull centres."""
+    return f"{experiment_id}/centred_tracks/{int(track_id)}.parquet"
+
+
+def _update_motion(row: dict[str, object], rows: pd.DataFrame) -> None:
+    """Speed (mean over the measured frames) and kinetic energy of a row from track rows."""
+    measured = rows[rows["status"] == "measured"]
+    velocity = measured[["vx_smooth_mm_s", "vy_smooth_mm_s", "vz_smooth_mm_s"]]
+    speeds = np.linalg.norm(velocity.to_numpy(np.float64), axis=1)
+    speeds = speeds[np.isfinite(speeds)]
+    speed = float(np.mean(speeds)) if len(speeds) else float("nan")
+    row["speed_mm_s"] = speed
+    mass = float(row["mass_g"])  # type: ignore[arg-type]
+    finite = np.isfinite(mass) and np.isfinite(speed)
+    row["kinetic_energy_j"] = float(kinetic_energy_j(mass, speed)) if finite else float("nan")
+
+
+def merge_centred_tracks(
+    store: ArtifactStore, experiment_id: str, fragments: pd.DataFrame
+) -> pd.DataFrame:
+    """Put the hull-centred rows of every fragment with a hull into ``tracks.parquet``.
+
+    The rows of fragments without a hull (or ``failed``) are left as tracking wrote them,
+    with their silhouette centre. Returns the tracks table written.
+    """
+    keys = store.experiment(experiment_id)
+    tracks = store.read_table(keys.tracks, TRACKS)
+    with_hull = fragments[(fragments["status"] == "ok") & (fragments["mesh_file"] != "")]
+    replaced = []
+    for track_id in sorted(int(t) for t in with_hull["track_id"]):
+        key = centred_track_key(experiment_id, track_id)
+        if store.exists(key):
+            replaced.append(store.read_table(key, TRACKS))
+    if replaced:
+        ids = {int(t) for table in replaced for t in table["track_id"].unique()}
+        kept = tracks[~tracks["track_id"].isin(ids)]
+        tracks = pd.concat([kept, *replaced], ignore_index=True)
+        tracks = tracks.sort_values(["track_id", "frame"], kind="stable").reset_index(drop=True)
+        store.write_table(keys.tracks, tracks, TRACKS)
+    return tracks
 
 
 def reconstruct_fragments(
@@ -148,6 +222,7 @@ def reconstruct_fragments(
         fragments = pd.concat([earlier, fragments], ignore_index=True)
     fragments = fragments.sort_values("track_id", kind="stable").reset_index(drop=True)
     store.write_table(keys.fragments, fragments, FRAGMENTS)
+    merge_centred_tracks(store, experiment.experiment_id, fragments)
     return fragments
 
 

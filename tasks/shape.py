@@ -3,6 +3,10 @@
 A fragment's task raises on an unexpected error, so that Prefect and the manifest record it
 as failed (with its traceback) and ``fragtrack rerun`` recomputes exactly that fragment; the
 merge step writes such a fragment into ``fragments.parquet`` with status ``failed``.
+
+A fragment with a hull also saves its track rows re-smoothed from the hull's centres of mass
+(``centred_tracks/<id>.parquet``, one of its outputs); the export step, which runs after every
+fragment, puts them into ``tracks.parquet`` and lists that table among its outputs.
 """
 
 from __future__ import annotations
@@ -14,9 +18,11 @@ from fragtrack.config import PipelineConfig, config_from_dict
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.store import ArtifactStore
 from fragtrack.reconstruction import (
+    centred_track_key,
     experiment_report,
     fragment_row_key,
     load_tracking_tables,
+    merge_centred_tracks,
     merge_fragment_rows,
     reconstruct_one,
 )
@@ -25,7 +31,7 @@ from fragtrack.shape.prior import shipped_prior
 
 STAGE = "shape"
 EXPORT_STAGE = "export"
-RESULT_SECTIONS = ("shape",)
+RESULT_SECTIONS = ("shape", "motion")  # motion: the re-smoothing from the hull centres
 
 
 def shape_config(settings: PipelineConfig) -> dict[str, Any]:
@@ -59,6 +65,9 @@ def shape_fragment_step(
     mesh = store.experiment(experiment_id).mesh(fragment_id)
     if row["mesh_file"] and store.exists(mesh):
         outputs[mesh] = store.digest(mesh)
+    centred = centred_track_key(experiment_id, fragment_id)
+    if row["mesh_file"] and store.exists(centred):
+        outputs[centred] = store.digest(centred)
     return outputs
 
 
@@ -71,12 +80,18 @@ def export_step(
     failed: dict[str, str],
     method: str,
 ) -> dict[str, str]:
-    """Merge the fragments' rows into fragments.parquet and write report.md."""
+    """Merge the fragments' rows into fragments.parquet, their hull-centred track rows into
+    tracks.parquet, and write report.md."""
     experiment = open_experiment(experiment_dir)
     fragments = merge_fragment_rows(
         store, experiment, row_keys, {int(k): v for k, v in failed.items()}, method
     )
+    merge_centred_tracks(store, experiment_id, fragments)
     keys = store.experiment(experiment_id)
     problems = [f"fragment {tid} failed: {error}" for tid, error in sorted(failed.items())]
     store.write_text(keys.report, experiment_report(experiment, fragments, problems, {}))
-    return {keys.fragments: store.digest(keys.fragments), keys.report: store.digest(keys.report)}
+    return {
+        keys.fragments: store.digest(keys.fragments),
+        keys.tracks: store.digest(keys.tracks),
+        keys.report: store.digest(keys.report),
+    }

@@ -34,6 +34,7 @@ along the track, so velocities and the fitted acceleration lose the drift.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,13 +43,17 @@ import trimesh
 from scipy.interpolate import CubicSpline
 
 from fragtrack.camera import distort_normalized
+from fragtrack.config import MotionConfig, ShapeConfig
 from fragtrack.errors import GeometryError, InputError
-from fragtrack.motion import CENTRE, SOURCE_HULL, SOURCE_SILHOUETTE
+from fragtrack.motion import CENTRE, SOURCE_HULL, SOURCE_SILHOUETTE, smooth_tracks
 from fragtrack.records import Camera
 from fragtrack.schema import TRACKS, conform
+from fragtrack.shape.hull import fragment_hull
 from fragtrack.triangulation import triangulate_pixels
 
 _RAW = ["x_raw_mm", "y_raw_mm", "z_raw_mm"]
+_SMOOTH = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
+LEVELS = ("silhouette", "hull")
 DEFAULT_ITERATIONS = 2
 DEFAULT_MAX_SAMPLES = 64
 _CHUNK_FRAMES = 32
@@ -348,6 +353,7 @@ def centre_track(
     *,
     iterations: int = DEFAULT_ITERATIONS,
     max_samples: int = DEFAULT_MAX_SAMPLES,
+    level: str = "silhouette",
 ) -> pd.DataFrame:
     """One track's rows with the hull centre on its measured rows.
 
@@ -359,6 +365,13 @@ def centre_track(
         The fragment's closed hull (mm; any object frame: only its shape matters).
     cam_a, cam_b : Camera
         Cameras a and b of the stereo pair whose centroids gave ``x_raw_mm…``.
+    level : {"silhouette", "hull"}
+        ``hull``: the centres are the hull's centroid, ``r − b``. ``silhouette``: only the
+        change of the bias along the track is removed, ``r − (b − mean b)``, so that the mean
+        offset stays the silhouette triangulation's: the two-view hull is ~1.5× the fragment
+        and its centroid is further from the centre of mass than the triangulated silhouette
+        centroids are (measured in ``benchmarks/RESULTS.md``), while the change of its bias
+        along the track follows the fragment's.
 
     Returns
     -------
@@ -368,6 +381,8 @@ def centre_track(
         point and ``silhouette``. The ``*_smooth_*`` columns are left as they were (re-smooth
         with :func:`fragtrack.motion.smooth_tracks`).
     """
+    if level not in LEVELS:
+        raise InputError(f"is {level!r}", field="level", expected=f"one of {list(LEVELS)}")
     out = conform(rows, TRACKS)
     if out["track_id"].nunique() > 1:
         raise InputError("holds several tracks", field="rows", expected="the rows of one track")
@@ -387,7 +402,83 @@ def centre_track(
         iterations=iterations,
         max_samples=max_samples,
     )
+    if level == "silhouette":
+        centres += np.nanmean(raw[measured] - centres, axis=0)
     index = np.flatnonzero(measured)
     out.loc[index, CENTRE] = centres
     out.loc[index, "centre_source"] = SOURCE_HULL
     return out
+
+
+def registered_centres(
+    rows: pd.DataFrame,
+    contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
+    positions_mm: Mapping[int, np.ndarray],
+    cameras: Mapping[str, Camera],
+    *,
+    shape: ShapeConfig,
+    motion: MotionConfig,
+    rounds: int,
+    relaxation: float,
+    level: str = "silhouette",
+    mesh: trimesh.Trimesh | None = None,
+) -> tuple[pd.DataFrame, trimesh.Trimesh] | None:
+    """Hull centres of one track, with the hull re-cut along its own corrected path.
+
+    A hull cut along the track's positions inherits their drift: its silhouettes at those
+    positions reproduce the observed ones nearly as well as the true shape's at the true
+    positions, so :func:`centre_track` with it removes only part of the drift. Each round
+    moves the positions towards the smoothed hull centres (less the hull centroid),
+    ``p ← p + relaxation · (p' − p)``, and cuts the hull again; the misregistration shrinks
+    by a roughly constant fraction per round (measured in ``benchmarks/RESULTS.md``).
+
+    Parameters
+    ----------
+    rows : pandas.DataFrame
+        TRACKS rows of one track.
+    contours_by_frame, positions_mm, cameras
+        As for :func:`fragtrack.shape.hull.fragment_hull` (``cameras``: a and b, in order).
+    shape, motion : ShapeConfig, MotionConfig
+        The hull's and the smoothing's settings.
+    rounds : int
+        Hull re-cuts (0: the hull along the given positions only).
+    relaxation : float
+        Step factor of each round (1: plain fixed-point iteration, which converges slowly).
+    level : {"silhouette", "hull"}
+        As for :func:`centre_track`.
+    mesh : trimesh.Trimesh, optional
+        The hull already cut along ``positions_mm`` (saves cutting it again).
+
+    Returns
+    -------
+    (pandas.DataFrame, trimesh.Trimesh) or None
+        The rows re-smoothed from their centres, and the last hull; None without a hull.
+    """
+    if int(rounds) != rounds or rounds < 0:
+        raise InputError(f"is {rounds}", field="shape.centre_rounds", expected="an integer ≥ 0")
+    if not relaxation > 0:
+        raise InputError(f"is {relaxation}", field="shape.centre_relaxation", expected="> 0")
+    if len(cameras) < 2:
+        raise InputError(f"has {len(cameras)} cameras", field="cameras", expected="two")
+    cam_a, cam_b = list(cameras.values())[:2]
+    positions = {int(f): np.asarray(p, dtype=np.float64) for f, p in positions_mm.items()}
+    if mesh is None:
+        hull = fragment_hull(contours_by_frame, cameras, positions, shape)
+        if not hull.ok:
+            return None
+        mesh = hull.mesh
+    for _ in range(int(rounds)):
+        centred = smooth_tracks(centre_track(rows, mesh, cam_a, cam_b, level="hull"), motion)
+        smooth = centred[_SMOOTH].to_numpy(np.float64) - mesh.center_mass
+        moved = {
+            int(frame): positions[int(frame)] + relaxation * (smooth[i] - positions[int(frame)])
+            for i, frame in enumerate(centred["frame"].to_numpy())
+            if int(frame) in positions and np.all(np.isfinite(smooth[i]))
+        }
+        positions.update(moved)
+        again = fragment_hull(contours_by_frame, cameras, positions, shape)
+        if not again.ok:
+            break
+        mesh = again.mesh
+    centred = centre_track(rows, mesh, cam_a, cam_b, level=level)
+    return smooth_tracks(centred, motion), mesh
