@@ -18,12 +18,15 @@ import trimesh
 from fragtrack.camera import distort_normalized, rig_to_camera
 from fragtrack.config import MotionConfig, ShapeConfig
 from fragtrack.errors import InputError
+from fragtrack.io.store import ArtifactStore
 from fragtrack.motion import fit_acceleration, smooth_tracks
+from fragtrack.reconstruction import centred_track_key, merge_centred_tracks
 from fragtrack.schema import TRACKS, from_records
 from fragtrack.shape.centre import (
     HullModel,
     centre_track,
     hull_centres,
+    registered_centres,
     silhouette_moments,
 )
 from fragtrack.shape.hull import fragment_hull
@@ -135,20 +138,7 @@ def test_a_hull_registered_on_the_true_path_removes_the_drift(scene):
 
 def test_centre_track_corrects_measured_rows_only(scene):
     cameras, shape, t, _, raw = scene
-    rows = []
-    for i, (time, point) in enumerate(zip(t, raw, strict=True)):
-        status = "coasted" if i == 10 else "measured"
-        x, y, z = (np.nan, np.nan, np.nan) if status == "coasted" else point
-        rows.append({
-            "experiment_id": "e", "track_id": 3, "frame": i, "t_s": time, "status": status,
-            "detection_id_a": 0, "detection_id_b": 0, "x_raw_mm": x, "y_raw_mm": y,
-            "z_raw_mm": z, "centre_source": "",
-        })  # fmt: skip
-    frame = pd.DataFrame(rows)
-    for column in TRACKS.names:
-        if column not in frame:
-            frame[column] = np.nan
-    tracks = from_records(frame.to_dict("records"), TRACKS)
+    tracks = _rows(t, raw, coasted={10})
     centred = centre_track(tracks, shape.mesh, cameras[0], cameras[1])
     assert list(centred["centre_source"]) == [
         "silhouette" if i == 10 else "hull" for i in range(30)
@@ -168,3 +158,73 @@ def test_a_mesh_that_is_not_closed_is_refused():
     open_box.faces = open_box.faces[:-2]
     with pytest.raises(InputError, match="mesh"):
         HullModel.of(open_box)
+
+
+def _rows(t, raw, *, track_id=3, coasted=()):
+    rows = []
+    for i, (time, point) in enumerate(zip(t, raw, strict=True)):
+        status = "coasted" if i in coasted else "measured"
+        x, y, z = (np.nan, np.nan, np.nan) if status == "coasted" else point
+        rows.append({
+            "experiment_id": "e", "track_id": track_id, "frame": i, "t_s": time,
+            "status": status, "detection_id_a": 0, "detection_id_b": 0, "x_raw_mm": x,
+            "y_raw_mm": y, "z_raw_mm": z, "centre_source": "",
+        })  # fmt: skip
+    frame = pd.DataFrame(rows)
+    for column in TRACKS.names:
+        if column not in frame:
+            frame[column] = np.nan
+    return from_records(frame.to_dict("records"), TRACKS)
+
+
+def test_recutting_the_hull_along_its_corrected_path_reduces_the_drift(scene):
+    cameras, shape, t, true, raw = scene
+    rows = _rows(t, raw)
+    motion = MotionConfig(window_frames=31)
+    smooth = smooth_tracks(rows, motion)[["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]]
+    positions = dict(enumerate(smooth.to_numpy()))  # the drifting silhouette path
+    contours = {
+        f: {c.camera_id: max(_outlines(c, shape.mesh, true[f]), key=len) for c in cameras}
+        for f in positions
+    }
+    cams = {c.camera_id: c for c in cameras}
+
+    def drift(rounds):
+        out, _ = registered_centres(
+            rows, contours, positions, cams, shape=ShapeConfig(), motion=motion,
+            rounds=rounds, relaxation=2.0, level="hull",
+        )  # fmt: skip
+        return np.ptp(out[["x_centre_mm", "y_centre_mm", "z_centre_mm"]].to_numpy() - true, 0)
+
+    first, recut = drift(0), drift(4)
+    # A hull cut along the drifting path is nearly consistent with it: alone it removes < 5 %
+    # of the 0.15 mm drift of these exact silhouettes; four re-cuts remove a further ~9 %
+    # here (on rendered tracks 50–75 % of the velocity error, benchmarks/RESULTS.md).
+    assert first.max() < np.ptp(raw - true, 0).max()
+    assert recut.max() < 0.95 * first.max()
+
+
+def test_merge_puts_the_centred_rows_of_fragments_with_a_hull_into_tracks(tmp_path, scene):
+    cameras, shape, t, _, raw = scene
+    store = ArtifactStore(str(tmp_path))
+    keys = store.experiment("e")
+    tracks = smooth_tracks(
+        pd.concat([_rows(t, raw, track_id=3), _rows(t, raw + 5.0, track_id=4)]),
+        MotionConfig(window_frames=11),
+    )
+    store.write_table(keys.tracks, tracks, TRACKS)
+    centred = centre_track(tracks[tracks["track_id"] == 3], shape.mesh, cameras[0], cameras[1])
+    for track_id in (3, 4):  # 4 has a stale centred table from a run that had a hull
+        table = centred.assign(track_id=track_id)
+        store.write_table(centred_track_key("e", track_id), table, TRACKS)
+    fragments = pd.DataFrame(
+        {"track_id": [3, 4], "status": ["ok", "no_frames"], "mesh_file": ["meshes/3.glb", ""]}
+    )
+    merged = merge_centred_tracks(store, "e", fragments)
+    back = store.read_table(keys.tracks, TRACKS)
+    pd.testing.assert_frame_equal(back, merged)
+    three, four = back[back["track_id"] == 3], back[back["track_id"] == 4]
+    assert set(three["centre_source"]) == {"hull"}
+    assert set(four["centre_source"]) == {"silhouette"}  # no hull now: left as tracked
+    np.testing.assert_array_equal(three["x_raw_mm"], tracks[tracks["track_id"] == 3]["x_raw_mm"])
+    assert not np.allclose(three["x_centre_mm"], three["x_raw_mm"])
