@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 from prefect import task
 from prefect.cache_policies import NO_CACHE
 from prefect.futures import PrefectFuture, as_completed
+from prefect.transactions import BaseTransaction
 
 from flows.experiment import RUN_STAGE, run_experiment_flow, run_is_fresh
 from fragtrack.io.manifest import read_manifest
@@ -31,6 +33,23 @@ def _reason(store: ArtifactStore, experiment_id: str, state: Any) -> str:
     return str(getattr(state, "message", "") or "failed")
 
 
+@contextmanager
+def _own_transactions() -> Iterator[None]:
+    """Run the body with no active Prefect transaction.
+
+    A task opens a transaction, and the transactions of tasks run inside it (here: every step
+    of the child experiment run) become its children: their cache records are written only
+    when it commits, at the end of the whole experiment, and one failed step (a failed
+    fragment) rolls back all of them, so a rerun would find no Prefect cache record of any
+    step. Without a parent, each step's record is written when that step completes.
+    """
+    token = BaseTransaction.__var__.set(None)
+    try:
+        yield
+    finally:
+        BaseTransaction.__var__.reset(token)
+
+
 @task(name="experiment-run", cache_policy=NO_CACHE, persist_result=False)
 def run_experiment(
     job: ExperimentJob, store_spec: dict[str, Any], config: dict[str, Any] | None
@@ -43,13 +62,14 @@ def run_experiment(
         ``experiment_id``, ``folder``, ``status`` (completed | failed), ``error`` and
         ``cached`` (False: it ran).
     """
-    state = run_experiment_flow(
-        experiment_dir=job.folder,
-        store_url=store_spec["url"],
-        experiment_id=job.experiment_id,
-        storage_options=store_spec["storage_options"],
-        config=config,
-    )
+    with _own_transactions():
+        state = run_experiment_flow(
+            experiment_dir=job.folder,
+            store_url=store_spec["url"],
+            experiment_id=job.experiment_id,
+            storage_options=store_spec["storage_options"],
+            config=config,
+        )
     result = {"experiment_id": job.experiment_id, "folder": job.folder, "cached": False}
     if state.is_completed():
         return {**result, "status": "completed", "error": None}

@@ -5,7 +5,9 @@ archive deployment on a tiny archive to completion."""
 from __future__ import annotations
 
 import asyncio
+import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -13,7 +15,10 @@ import sys
 import time
 import tomllib
 import urllib.request
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -188,19 +193,18 @@ def test_deploy_yaml_on_a_real_server(deployed):
     assert [s.active for s in docker.schedules] == [False]  # one nightly schedule is on
 
 
-async def _run_and_wait(api: str, parameters: dict, timeout_s: float) -> dict:
+async def _run_and_wait(api: str, deployment: str, parameters: dict, timeout_s: float) -> dict:
+    """Run ``deployment`` through the worker, wait until final; the run and the latest
+    version of every keyed artifact (newest first, so the rerun's replace the first run's)."""
     from prefect.client.orchestration import get_client
+    from prefect.client.schemas.sorting import ArtifactSort
     from prefect.deployments import run_deployment
     from prefect.settings import PREFECT_API_URL, temporary_settings
 
     with temporary_settings({PREFECT_API_URL: api}):
         async with get_client() as client:
             run = await run_deployment(
-                "fragtrack-archive/archive-nightly",
-                client=client,
-                parameters=parameters,
-                timeout=0,
-                as_subflow=False,
+                deployment, client=client, parameters=parameters, timeout=0, as_subflow=False
             )
             deadline = time.monotonic() + timeout_s
             while True:
@@ -210,18 +214,53 @@ async def _run_and_wait(api: str, parameters: dict, timeout_s: float) -> dict:
                 if time.monotonic() > deadline:
                     raise AssertionError(f"flow run still {run.state} after {timeout_s} s")
                 await asyncio.sleep(1)
-            artifacts = {
-                a.key: a
-                for a in await client.read_artifacts()
-                if a.flow_run_id is not None and a.key is not None
-            }
+            artifacts: dict = {}
+            for artifact in await client.read_artifacts(sort=ArtifactSort.CREATED_DESC):
+                if artifact.flow_run_id is not None and artifact.key is not None:
+                    artifacts.setdefault(artifact.key, artifact)
     return {"run": run, "artifacts": artifacts}
 
 
-def test_process_worker_runs_the_archive_deployment(deployed, tmp_path):
-    """A real ``prefect worker start`` picks up a run of the deployment and completes it, on
-    a synthetic two-experiment archive (each with two fragments) plus a broken experiment."""
+async def _experiment_task_states(api: str, rerun_id: Any, timeout_s: float = 30.0) -> dict:
+    """``{task run name: state name}`` of the experiment flow runs under the rerun's run
+    (task states reach the API asynchronously: poll until all are final)."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.filters import (
+        FlowRunFilter,
+        FlowRunFilterId,
+        FlowRunFilterParentFlowRunId,
+    )
+    from prefect.settings import PREFECT_API_URL, temporary_settings
+
+    with temporary_settings({PREFECT_API_URL: api}):
+        async with get_client() as client:
+            children = await client.read_flow_runs(
+                flow_run_filter=FlowRunFilter(
+                    parent_flow_run_id=FlowRunFilterParentFlowRunId(any_=[rerun_id])
+                )
+            )
+            ids = [child.id for child in children]
+            deadline = time.monotonic() + timeout_s
+            while True:
+                runs = await client.read_task_runs(
+                    flow_run_filter=FlowRunFilter(id=FlowRunFilterId(any_=ids))
+                )
+                if runs and all(r.state is not None and r.state.is_final() for r in runs):
+                    return {run.name: run.state.name for run in runs}
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"task runs not final: {[r.name for r in runs]}")
+                await asyncio.sleep(0.5)
+
+
+def test_process_worker_runs_the_archive_and_rerun_deployments(deployed, tmp_path):
+    """A real ``prefect worker start`` runs the archive deployment on a synthetic
+    two-experiment archive (two fragments each) plus a broken experiment, with a storage
+    failure injected into one fragment; the run completes with that fragment failed. Once
+    the obstacle is gone, the rerun deployment recomputes that fragment only."""
     from fragtrack.config import SynthConfig
+    from fragtrack.io.manifest import read_manifest
+    from fragtrack.io.store import ArtifactStore
+    from fragtrack.io.tables import read_table
     from fragtrack.synth.archive import synthesize_archive
     from tests.flows.tiny_archive import write_experiment
 
@@ -239,12 +278,97 @@ def test_process_worker_runs_the_archive_deployment(deployed, tmp_path):
     synthesize_archive(archive, synthetic)
     write_experiment(archive / "exp-broken", "exp-broken", frames=False)  # fails validation
     store = tmp_path / "store"
+    # A real storage failure in one fragment: a folder stands where exp-001's fragment 1 GLB
+    # must be written, so its atomic rename fails (retries off: it is not transient here).
+    blocker = store / "exp-001" / "meshes" / "1.glb"
+    blocker.mkdir(parents=True)
+    parameters = {
+        "archive_url": str(archive),
+        "store_url": str(store),
+        "config": {"orchestration": {"retries": 0}},
+    }
+    with _worker(env, tmp_path) as log_path:
+        found = _run(api, "fragtrack-archive/archive-nightly", parameters, log_path)
+        results = ArtifactStore(store)
+        first = read_manifest(results, "exp-001")
+        # every entry but the failed fragment's and those that depend on it (the merge, the
+        # run): the rerun must leave them, and what they wrote, as they are
+        kept = {
+            (e.stage, e.fragment_id): e
+            for e in first.entries
+            if (e.stage, e.fragment_id) != ("shape", 1) and e.stage not in ("export", "run")
+        }
+        mtimes = {
+            key: (store / key).stat().st_mtime_ns
+            for entry in kept.values()
+            for key in entry.outputs
+        }
+        shutil.rmtree(blocker)
+        rerun = _run(
+            api,
+            "fragtrack-rerun/rerun-failed",
+            {"store_url": str(store), "config": {"orchestration": {"retries": 0}}},
+            log_path,
+        )
+
+    # the archive run: completed, the two synthetic experiments tracked, the broken one and
+    # exp-001's fragment 1 recorded failed
+    for experiment_id in ("exp-000", "exp-001"):
+        assert results.read_json(f"{experiment_id}/experiment.json")["id"] == experiment_id
+        truth = read_table(archive / experiment_id / "ground_truth" / "fragments.parquet")
+        tracks = results.read_table(f"{experiment_id}/tracks.parquet")
+        # each true fragment is one track (2 fragments crossing a 256 px view in 12 frames)
+        assert tracks["track_id"].nunique() == len(truth) == 2
+    assert read_manifest(results, "exp-000").status == "completed"
+    assert first.status == "failed"
+    assert first.entry("shape", 1).status == "failed"
+    assert "reconstruct_one" in (first.entry("shape", 1).traceback or "")
+    assert ("shape", 2) in kept and all(entry.status == "completed" for entry in kept.values())
+    failed = read_manifest(results, "exp-broken")
+    assert failed.status == "failed"
+    assert "cameras[1].frames" in failed.entry("validate").error
+    assert {"archive-experiments", "experiment-exp-000", "segmentation-exp-001"} <= set(
+        found["artifacts"]
+    )
+
+    # the rerun: exp-001's fragment 1 recomputed and stored, its other fragment untouched
+    manifest = read_manifest(results, "exp-001")
+    assert manifest.status == "completed"
+    assert manifest.entry("shape", 1).status == "completed"
+    assert (store / "exp-001" / "meshes" / "1.glb").is_file()
+    assert {where: manifest.entry(*where) for where in kept} == kept  # same timings, keys
+    assert mtimes and all((store / key).stat().st_mtime_ns == t for key, t in mtimes.items())
+    fragments = results.read_table("exp-001/fragments.parquet").set_index("track_id")
+    assert (fragments["status"] != "failed").all()
+    # Prefect ran that fragment and the merge again; every other step of exp-001 is a cache
+    # hit (their records were written as each step completed, the failed fragment did not
+    # roll them back: flows.fanout)
+    states = asyncio.run(_experiment_task_states(api, rerun["run"].id))
+    exp_001 = {name: state for name, state in states.items() if "-exp-001" in name}
+    assert len(exp_001) == 9
+    assert {name for name, state in exp_001.items() if state != "Cached"} == {
+        "shape-exp-001-f1",
+        "export-exp-001",
+    }
+    # the dashboard through the API: the rerun's table and exp-001's new fragments table
+    artifacts = rerun["artifacts"]
+    rows = {row["experiment_id"]: row for row in _rows(artifacts["rerun-experiments"])}
+    assert rows["exp-001"]["status"] == "completed"
+    assert rows["exp-broken"]["status"] == "failed" and "exp-000" not in rows
+    table = _rows(artifacts["fragments-exp-001"])
+    assert sorted(row["status"] != "failed" for row in table) == [True, True]
+
+
+@contextmanager
+def _worker(env: dict[str, str], tmp_path: Path) -> Iterator[Path]:
+    """A ``prefect worker start`` on the process pool, always stopped; yields its log."""
     worker_env = {
         **env,
         "PREFECT_WORKER_QUERY_SECONDS": "1",
         "PREFECT_WORKER_PREFETCH_SECONDS": "5",
     }
-    log = (tmp_path / "worker.log").open("wb")
+    log_path = tmp_path / "worker.log"
+    log = log_path.open("wb")
     worker = subprocess.Popen(
         [str(PREFECT), "worker", "start", "--pool", "fragtrack-process", "--type", "process"],
         env=worker_env,
@@ -254,11 +378,7 @@ def test_process_worker_runs_the_archive_deployment(deployed, tmp_path):
         start_new_session=True,
     )
     try:
-        found = asyncio.run(
-            _run_and_wait(
-                api, {"archive_url": str(archive), "store_url": str(store)}, timeout_s=150
-            )
-        )
+        yield log_path
     finally:
         try:
             os.killpg(worker.pid, signal.SIGTERM)
@@ -267,23 +387,14 @@ def test_process_worker_runs_the_archive_deployment(deployed, tmp_path):
             os.killpg(worker.pid, signal.SIGKILL)
             worker.wait(timeout=15)
         log.close()
-    run = found["run"]
-    assert run.state.is_completed(), (tmp_path / "worker.log").read_text()[-4000:]
-    from fragtrack.io.manifest import read_manifest
-    from fragtrack.io.store import ArtifactStore
-    from fragtrack.io.tables import read_table
 
-    results = ArtifactStore(store)
-    for experiment_id in ("exp-000", "exp-001"):
-        assert read_manifest(results, experiment_id).status == "completed"
-        assert results.read_json(f"{experiment_id}/experiment.json")["id"] == experiment_id
-        truth = read_table(archive / experiment_id / "ground_truth" / "fragments.parquet")
-        tracks = results.read_table(f"{experiment_id}/tracks.parquet")
-        # each true fragment is one track (2 fragments crossing a 256 px view in 12 frames)
-        assert tracks["track_id"].nunique() == len(truth) == 2
-    failed = read_manifest(results, "exp-broken")
-    assert failed.status == "failed"
-    assert "cameras[1].frames" in failed.entry("validate").error
-    assert {"archive-experiments", "experiment-exp-000", "segmentation-exp-001"} <= set(
-        found["artifacts"]
-    )
+
+def _run(api: str, deployment: str, parameters: dict, log_path: Path) -> dict:
+    found = asyncio.run(_run_and_wait(api, deployment, parameters, timeout_s=150))
+    assert found["run"].state.is_completed(), log_path.read_text()[-4000:]
+    return found
+
+
+def _rows(artifact: Any) -> list[dict]:
+    """The rows of a table artifact read from the API."""
+    return json.loads(artifact.data) if isinstance(artifact.data, str) else artifact.data
