@@ -6,7 +6,8 @@ experiments, 2 fragments, 40 frames of 256×256 px): small, but every stage does
 export). The same archive runs
 
 1. in-process: :func:`fragtrack.commands.run.run_in_process`, what ``fragtrack run
-   --in-process`` calls (no Prefect);
+   --in-process`` calls (no Prefect), before and after the Prefect runs (their mean is the
+   baseline: the load of a shared machine drifts);
 2. as the archive flow on a local Prefect server (SQLite), into a fresh store;
 3. as the archive flow again, unchanged (everything cached).
 
@@ -60,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-concurrent", type=int, default=4)
     parser.add_argument("--archive", type=Path, help="keep (and reuse) the archive here")
     args = parser.parse_args(argv)
+    load = os.getloadavg()
     home = tempfile.mkdtemp(prefix="fragtrack-bench-prefect-")
     os.environ["PREFECT_HOME"] = home
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
@@ -80,12 +82,17 @@ def main(argv: list[str] | None = None) -> int:
             archive = args.archive or root / "archive"
             synth_s = _archive(archive, args)
 
-            start = time.perf_counter()
-            failed = run_in_process(
-                str(archive), ArtifactStore(root / "store-inprocess"), PipelineConfig(), quiet=True
-            )
-            in_process = time.perf_counter() - start
-            assert not failed, failed
+            def in_process_run(name: str) -> float:
+                start = time.perf_counter()
+                failed = run_in_process(
+                    str(archive), ArtifactStore(root / name), PipelineConfig(), quiet=True
+                )
+                assert not failed, failed
+                return time.perf_counter() - start
+
+            # in-process before and after the Prefect runs: the machine's load drifts, the
+            # mean of the two is the baseline
+            before = in_process_run("store-inprocess-1")
 
             start = time.perf_counter()
             with prefect_test_harness(server_startup_timeout=120):
@@ -105,6 +112,8 @@ def main(argv: list[str] | None = None) -> int:
                     max_concurrent=args.max_concurrent,
                 )
                 second_s = time.perf_counter() - start
+            after = in_process_run("store-inprocess-2")
+            in_process = (before + after) / 2
             store = ArtifactStore(store_url)
             manifest = read_manifest(store, "exp-000")
             tasks = len(manifest.entries) - 1  # the run's own entry is no task
@@ -118,13 +127,16 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.size}² px), max_concurrent: {args.max_concurrent}, tasks per experiment: "
         f"{tasks}" + (f", synthesized in {synth_s:.1f} s" if synth_s else "")
     )
-    print(f"in-process:             {in_process:7.2f} s  ({in_process / n:6.3f} s/experiment)")
+    print(
+        f"in-process:             {in_process:7.2f} s  ({in_process / n:6.3f} s/experiment; "
+        f"before {before:.2f} s, after {after:.2f} s)"
+    )
     print(f"prefect server start:   {server:7.2f} s  (once, not counted below)")
     print(f"prefect first run:      {first_s:7.2f} s  ({first_s / n:6.3f} s/experiment)")
     print(f"prefect rerun (cached): {second_s:7.2f} s  ({second_s / n:6.3f} s/experiment)")
     print(f"prefect overhead:       {100 * (first_s - in_process) / in_process:7.1f} %")
     print(f"rerun / first run:      {100 * second_s / first_s:7.1f} %")
-    print(f"load average at the end: {os.getloadavg()}")
+    print(f"load average at the start: {load[0]:.1f}, at the end: {os.getloadavg()[0]:.1f}")
     return 0
 
 
