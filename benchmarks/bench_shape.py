@@ -1,11 +1,13 @@
 """Shape benchmark: the hull bound, the prior's estimate and interval, the paper's box case,
 cones against parallel extrusion off-axis, and the hull's time over a 50-frame track.
 
-    .venv/bin/python -m benchmarks.bench_shape [--fragments 60]
+    .venv/bin/python -m benchmarks.bench_shape [--fragments 60] [--boxes 30] [--precise 12]
 
-The validation fragments are :mod:`benchmarks.shape_samples` seeds 0 … N−1; the shipped prior
-was calibrated on seeds ≥ 1000 (``benchmarks/calibrate_shape_prior.py``), so none of them was
-used for calibrating. Prints every figure it measured.
+The validation fragments are :mod:`benchmarks.shape_samples` seeds 0 … N−1 (cells and rocks,
+alternating), seeds 100 … 100+B−1 (boxes, aligned / near-aligned / random in turn) and
+seeds 200 … 200+P−1 (boxes in turn in precise, paper-like rigs); the
+shipped prior was calibrated on seeds ≥ 1000 (``benchmarks/calibrate_shape_prior.py``), so none
+of them was used for calibrating. Prints every figure it measured, overall and per kind.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import time
 import numpy as np
 import trimesh
 
-from benchmarks.shape_samples import make_sample
+from benchmarks.shape_samples import ORIENTATIONS, make_sample
 from fragtrack.config import ShapeConfig
 from fragtrack.records import Camera
 from fragtrack.shape.hull import fragment_hull
@@ -52,11 +54,24 @@ def _contours(cameras, mesh, positions, rotation):
     }
 
 
-def validation(count: int) -> None:
+BOX_SEED = 100
+PRECISE_SEED = 200
+
+
+def validation(count: int, boxes: int, precise: int) -> None:
     prior = shipped_prior()
     rows = []
-    for seed in range(count):
-        sample = make_sample(seed, kind=("voronoi_cell", "rock")[seed % 2])
+    jobs = [(seed, ("voronoi_cell", "rock")[seed % 2], None, "make_rig") for seed in range(count)]
+    jobs += [
+        (seed, "box", ORIENTATIONS[seed % len(ORIENTATIONS)], rig)
+        for first, number, rig in (
+            (BOX_SEED, boxes, "make_rig"),
+            (PRECISE_SEED, precise, "precise"),
+        )
+        for seed in range(first, first + number)
+    ]
+    for seed, kind, orientation, rig in jobs:
+        sample = make_sample(seed, kind=kind, orientation=orientation, rig=rig)
         hull = sample.hull
         truth = sample.shape.volume_mm3
         if not hull.ok:
@@ -69,6 +84,10 @@ def validation(count: int) -> None:
             {
                 "ok": True,
                 "kind": sample.shape.kind,
+                "group": sample.shape.kind
+                + (f"/{sample.orientation}" if sample.shape.kind == "box" else ""),
+                "rig": sample.rig,
+                "extrapolated": estimate.extrapolated,
                 "bound_holds": truth <= hull.volume_band_hi_mm3,
                 "bound_error_pct": (hull.volume_bound_mm3 / truth - 1) * 100,
                 "estimate_error_pct": (estimate.volume_mm3 / truth - 1) * 100,
@@ -81,9 +100,18 @@ def validation(count: int) -> None:
             }
         )
     ok = [r for r in rows if r["ok"]]
-    print(f"validation: {len(rows)} fragments (seeds 0-{count - 1}), {len(ok)} with a hull")
-    for kind in ("all", "voronoi_cell", "rock"):
-        part = [r for r in ok if kind == "all" or r["kind"] == kind]
+    print(
+        f"validation: {len(rows)} fragments (seeds 0-{count - 1}, boxes {BOX_SEED}-"
+        f"{BOX_SEED + boxes - 1}, precise rigs {PRECISE_SEED}-{PRECISE_SEED + precise - 1}), "
+        f"{len(ok)} with a hull"
+    )
+    groups = ["all", "voronoi_cell", "rock"]
+    if boxes or precise:
+        groups += ["box"] + [f"box/{o}" for o in ORIENTATIONS] + ["precise"]
+    for kind in groups:
+        part = [r for r in ok if kind in ("all", r["kind"], r["group"], r["rig"])]
+        if not part:
+            continue
         bound = np.array([r["bound_error_pct"] for r in part])
         err = np.array([r["estimate_error_pct"] for r in part])
         print(
@@ -98,6 +126,7 @@ def validation(count: int) -> None:
             f" interval_width_pct={np.median([r['width_pct'] for r in part]):.0f}"
             f" iou={np.median([r['iou'] for r in part]):.3f}"
             f" chamfer_mm={np.median([r['chamfer_mm'] for r in part]):.3f}"
+            f" extrapolated={np.sum([r['extrapolated'] for r in part])}"
         )
 
 
@@ -125,6 +154,7 @@ def box_case() -> None:
                 f"{(estimate.volume_mm3 / box.volume - 1) * 100:+.1f} % "
                 f"[{(estimate.volume_lo_mm3 / box.volume - 1) * 100:+.0f}, "
                 f"{(estimate.volume_hi_mm3 / box.volume - 1) * 100:+.0f}] %"
+                f"{' (prior extrapolated)' if estimate.extrapolated else ''}"
             )
 
 
@@ -184,6 +214,8 @@ def timing(count: int = 6) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fragments", type=int, default=60)
+    parser.add_argument("--boxes", type=int, default=30)
+    parser.add_argument("--precise", type=int, default=12)
     parser.add_argument(
         "--only", default="box,off_axis,timing,validation", help="comma-separated parts"
     )
@@ -197,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     if "timing" in parts:
         timing()
     if "validation" in parts:
-        validation(args.fragments)
+        validation(args.fragments, args.boxes, args.precise)
     print(f"total {time.perf_counter() - start:.0f} s")
     return 0
 

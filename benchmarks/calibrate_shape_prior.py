@@ -1,12 +1,19 @@
-"""Regenerate the shipped shape prior, ``fragtrack/data/shape_prior_v1.json``.
+"""Regenerate the shipped shape prior, ``fragtrack/data/shape_prior_v2.json``.
 
-    .venv/bin/python -m benchmarks.calibrate_shape_prior [--train 400] [--validate 100]
+    .venv/bin/python -m benchmarks.calibrate_shape_prior [--train 400] [--boxes 150]
+        [--precise-boxes 60] [--validate 100] [--validate-boxes 60] [--rows DIR]
 
-Calibration set: samples (:mod:`benchmarks.shape_samples`) with seeds 1000 … 1000+train−1;
-held-out check: seeds 5000 … 5000+validate−1. The benchmark (:mod:`benchmarks.bench_shape`)
+Calibration set (:mod:`benchmarks.shape_samples`): cells and rocks with seeds
+1000 … 1000+train−1, and boxes (aligned, near-aligned and random orientations, a third each on
+average, 40 % without cut corners) with seeds 2000 … 2000+boxes−1 in ``make_rig`` rigs and
+seeds 2500 … in precise, paper-like rigs (:func:`benchmarks.shape_samples.precise_cameras`).
+Held-out check: cells and rocks with seeds 5000 …, boxes with seeds 6000 … and 6500 …
+(precise rigs). The benchmark (:mod:`benchmarks.bench_shape`)
 uses seeds below 1000, so none of its fragments was used here. Prints the held-out figures
-and records them in the file's ``provenance``. ``--rows`` keeps the sample rows (CSV) so that
-a refit need not regenerate them.
+(overall and per kind and orientation) and records them in the file's ``provenance``.
+``--rows`` keeps the sample rows (CSV) so that a refit need not regenerate them;
+``--subsample`` refits on a random part of the calibration set to see whether fewer samples
+give the same quantiles.
 """
 
 from __future__ import annotations
@@ -23,49 +30,95 @@ import pandas as pd
 
 from benchmarks.shape_samples import make_sample, sample_row
 from fragtrack.io.atomic import write_text_atomic
-from fragtrack.shape.prior import FEATURES, PRIOR_VERSION, calibrate, prior_to_json
+from fragtrack.shape.hull import rectangularity_gap_log
+from fragtrack.shape.prior import FEATURES, PRIOR_VERSION, ShapePrior, calibrate, prior_to_json
 
-OUTPUT = Path(__file__).resolve().parents[1] / "fragtrack" / "data" / "shape_prior_v1.json"
+OUTPUT = Path(__file__).resolve().parents[1] / "fragtrack" / "data" / "shape_prior_v2.json"
 TRAIN_SEED = 1000
+BOX_TRAIN_SEED = 2000
 VALIDATE_SEED = 5000
+BOX_VALIDATE_SEED = 6000
+PRECISE_TRAIN_SEED = 2500
+PRECISE_VALIDATE_SEED = 6500
+Job = tuple[int, str | None, str]
 
 
-def _row(seed: int) -> dict:
-    return sample_row(make_sample(seed))
+def _row(job: Job) -> dict:
+    seed, kind, rig = job
+    return sample_row(make_sample(seed, kind=kind, rig=rig))
 
 
-def rows_for(seeds: list[int], workers: int) -> pd.DataFrame:
+def rows_for(jobs: list[Job], workers: int) -> pd.DataFrame:
+    """Sample rows of ``(seed, kind, rig)`` jobs (kind None: a cell or a rock)."""
     if workers > 1:
         with Pool(workers) as pool:
-            rows = pool.map(_row, seeds, chunksize=4)
+            rows = pool.map(_row, jobs, chunksize=4)
     else:
-        rows = [_row(seed) for seed in seeds]
+        rows = [_row(job) for job in jobs]
     return pd.DataFrame(rows)
 
 
-def _cached(path: str | None, seeds: list[int], workers: int) -> pd.DataFrame:
-    if path and os.path.exists(path):
-        frame = pd.read_csv(path)
-        if sorted(frame["seed"]) == sorted(seeds):
+def _with_derived(frame: pd.DataFrame) -> pd.DataFrame:
+    """Add features that are functions of others to rows cached before they existed
+    (``view_angle_offset_deg`` = |``view_angle_deg`` − 90|, ``rectangularity_gap_log``, as in
+    :func:`fragtrack.shape.hull.hull_features`)."""
+    if "feature_view_angle_offset_deg" not in frame and "feature_view_angle_deg" in frame:
+        frame = frame.assign(
+            feature_view_angle_offset_deg=(frame["feature_view_angle_deg"] - 90.0).abs()
+        )
+    if "feature_rectangularity_gap_log" not in frame and "feature_rectangularity" in frame:
+        frame = frame.assign(
+            feature_rectangularity_gap_log=frame["feature_rectangularity"].map(
+                rectangularity_gap_log
+            )
+        )
+    return frame
+
+
+def _cached(path: Path | None, jobs: list[Job], workers: int) -> pd.DataFrame:
+    if not jobs:
+        return pd.DataFrame()
+    if path is not None and os.path.exists(path):
+        frame = _with_derived(pd.read_csv(path))
+        if sorted(frame["seed"]) == sorted(job[0] for job in jobs) and all(
+            f"feature_{name}" in frame for name in FEATURES
+        ):
             return frame
-    frame = rows_for(seeds, workers)
-    if path:
+    frame = rows_for(jobs, workers)
+    if path is not None:
         frame.to_csv(path, index=False)
     return frame
 
 
-def evaluate(prior, frame: pd.DataFrame) -> dict[str, float]:
+def _group(frame: pd.DataFrame) -> pd.Series:
+    """Kind of each row, boxes split by orientation (``box/aligned`` …) and precise rigs
+    (``box/aligned/precise``)."""
+    kind = frame["kind"].astype(str)
+    orientation = frame.get("orientation", pd.Series("random", index=frame.index)).astype(str)
+    rig = frame.get("rig", pd.Series("make_rig", index=frame.index)).astype(str)
+    suffix = pd.Series(np.where(rig == "precise", "/precise", ""), index=frame.index)
+    boxes = kind + "/" + orientation + suffix
+    return kind.where(kind != "box", boxes)
+
+
+def evaluate(prior: ShapePrior, frame: pd.DataFrame) -> dict[str, float]:
     """Held-out figures of a prior on sample rows."""
     errors, covered = [], []
     for _, row in frame[frame["status"] == "ok"].iterrows():
-        ratios, _ = prior.predict({name: row[f"feature_{name}"] for name in prior.features})
+        ratios, extrapolated = prior.predict(
+            {name: row[f"feature_{name}"] for name in prior.features}
+        )
         volume = row["volume_bound_mm3"]
         estimate = ratios[len(ratios) // 2] * volume
         low = ratios[0] * row["volume_band_lo_mm3"]
-        high = min(ratios[-1] * row["volume_band_hi_mm3"], row["volume_band_hi_mm3"])
+        high = row["volume_band_hi_mm3"]
+        if not extrapolated:
+            high = min(ratios[-1] * high, high)
         truth = row["volume_true_mm3"]
         errors.append(abs(estimate / truth - 1.0) * 100.0)
         covered.append(low <= truth <= high)
+    if not errors:
+        return {"fragments": 0}
     return {
         "fragments": len(errors),
         "estimate_median_abs_error_pct": float(np.median(errors)),
@@ -74,50 +127,122 @@ def evaluate(prior, frame: pd.DataFrame) -> dict[str, float]:
     }
 
 
+def evaluate_groups(prior: ShapePrior, frame: pd.DataFrame) -> dict[str, dict[str, float]]:
+    """:func:`evaluate` overall and per kind (boxes per orientation)."""
+    groups = _group(frame)
+    figures = {"all": evaluate(prior, frame)}
+    for name in sorted(groups.unique()):
+        figures[name] = evaluate(prior, frame[groups == name])
+    if (frame["kind"] == "box").any():
+        figures["box"] = evaluate(prior, frame[frame["kind"] == "box"])
+    return figures
+
+
+def fit(
+    train: pd.DataFrame, features: tuple[str, ...], provenance: dict | None = None
+) -> ShapePrior:
+    """Calibrate a prior on the ok rows of ``train``."""
+    ok = train[train["status"] == "ok"]
+    return calibrate(
+        [{name: row[f"feature_{name}"] for name in features} for _, row in ok.iterrows()],
+        (ok["volume_true_mm3"] / ok["volume_bound_mm3"]).to_numpy(),
+        features=features,
+        version=PRIOR_VERSION,
+        provenance=provenance,
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--train", type=int, default=400)
+    parser.add_argument("--boxes", type=int, default=150)
+    parser.add_argument("--precise-boxes", type=int, default=60)
     parser.add_argument("--validate", type=int, default=100)
+    parser.add_argument("--validate-boxes", type=int, default=60)
+    parser.add_argument("--validate-precise", type=int, default=24)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--features", default=",".join(FEATURES))
     parser.add_argument("--rows", default="", help="folder for CSV caches of the sample rows")
+    parser.add_argument(
+        "--subsample", default="", help="comma-separated training sizes to refit on (checks)"
+    )
     parser.add_argument("--output", default=str(OUTPUT))
     args = parser.parse_args(argv)
     start = time.perf_counter()
-    train_seeds = list(range(TRAIN_SEED, TRAIN_SEED + args.train))
-    check_seeds = list(range(VALIDATE_SEED, VALIDATE_SEED + args.validate))
+    features = tuple(name for name in args.features.split(",") if name)
     cache = Path(args.rows) if args.rows else None
-    train = _cached(str(cache / "train.csv") if cache else None, train_seeds, args.workers)
-    check = _cached(str(cache / "validate.csv") if cache else None, check_seeds, args.workers)
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+
+    def part(
+        name: str, first: int, count: int, kind: str | None, rig: str = "make_rig"
+    ) -> pd.DataFrame:
+        jobs = [(seed, kind, rig) for seed in range(first, first + count)]
+        return _cached(cache / f"{name}.csv" if cache else None, jobs, args.workers)
+
+    train = pd.concat(
+        [
+            part("train", TRAIN_SEED, args.train, None),
+            part("train_boxes", BOX_TRAIN_SEED, args.boxes, "box"),
+            part("train_precise", PRECISE_TRAIN_SEED, args.precise_boxes, "box", "precise"),
+        ],
+        ignore_index=True,
+    )
+    check = pd.concat(
+        [
+            part("validate", VALIDATE_SEED, args.validate, None),
+            part("validate_boxes", BOX_VALIDATE_SEED, args.validate_boxes, "box"),
+            part(
+                "validate_precise", PRECISE_VALIDATE_SEED, args.validate_precise, "box", "precise"
+            ),
+        ],
+        ignore_index=True,
+    )
     ok = train[train["status"] == "ok"]
     provenance = {
         "script": "benchmarks/calibrate_shape_prior.py",
         "date": datetime.date.today().isoformat(),
-        "samples": "benchmarks/shape_samples.py: Voronoi cells and rocks, 100-20000 mm3, random "
-        "orientation, straight tracks of 0-60 mm (1 or 5 frames), make_rig rigs, "
-        "silhouettes as 0.5 iso-lines of exact pixel coverage, position noise 0.01 mm",
-        "train_seeds": [train_seeds[0], train_seeds[-1]],
+        "samples": "benchmarks/shape_samples.py: Voronoi cells and rocks (random orientation), "
+        "and boxes with 0-4 cut corners/edges (aligned with the cameras, 2-10 deg off aligned, "
+        "or random orientation, a third each on average), 100-20000 mm3, straight tracks of "
+        "0-60 mm (1 or 5 frames), make_rig rigs (boxes also precise rigs: no distortion, "
+        "exactly 90 deg, tracks within 5 mm of the working point), silhouettes as 0.5 "
+        "iso-lines of exact pixel coverage, position noise 0.01 mm",
+        "train_seeds": [TRAIN_SEED, TRAIN_SEED + args.train - 1],
+        "train_box_seeds": [BOX_TRAIN_SEED, BOX_TRAIN_SEED + args.boxes - 1],
+        "train_precise_box_seeds": [
+            PRECISE_TRAIN_SEED,
+            PRECISE_TRAIN_SEED + args.precise_boxes - 1,
+        ],
         "train_fragments": len(ok),
-        "validate_seeds": [check_seeds[0], check_seeds[-1]],
+        "train_fragments_by_kind": {k: int(v) for k, v in _group(ok).value_counts().items()},
+        "validate_seeds": [VALIDATE_SEED, VALIDATE_SEED + args.validate - 1],
+        "validate_box_seeds": [BOX_VALIDATE_SEED, BOX_VALIDATE_SEED + args.validate_boxes - 1],
+        "validate_precise_box_seeds": [
+            PRECISE_VALIDATE_SEED,
+            PRECISE_VALIDATE_SEED + args.validate_precise - 1,
+        ],
     }
-    prior = calibrate(
-        [{name: row[f"feature_{name}"] for name in FEATURES} for _, row in ok.iterrows()],
-        (ok["volume_true_mm3"] / ok["volume_bound_mm3"]).to_numpy(),
-        version=PRIOR_VERSION,
-        provenance=provenance,
-    )
-    held_out = evaluate(prior, check)
+    prior = fit(train, features, provenance)
+    held_out = evaluate_groups(prior, check)
     in_sample = evaluate(prior, train)
     provenance["validation"] = held_out
     provenance["training_fit"] = in_sample
     write_text_atomic(args.output, prior_to_json(prior))
-    print(f"calibrated on {len(ok)} fragments; wrote {args.output}")
+    print(f"calibrated on {len(ok)} fragments ({features}); wrote {args.output}")
     print(f"training fit: {in_sample}")
-    print(f"held out ({check_seeds[0]}…{check_seeds[-1]}): {held_out}")
+    for name, figures in held_out.items():
+        print(f"held out {name}: {figures}")
     ratio = ok["volume_true_mm3"] / ok["volume_bound_mm3"]
     print(
         f"true/hull ratio: median {ratio.median():.3f}, 5-95 % {ratio.quantile(0.05):.3f}-"
         f"{ratio.quantile(0.95):.3f}; {time.perf_counter() - start:.0f} s"
     )
+    rng = np.random.default_rng(0)
+    for size in (int(s) for s in args.subsample.split(",") if s):
+        index = rng.choice(len(ok), size=min(size, len(ok)), replace=False)
+        smaller = fit(ok.iloc[index], features)
+        print(f"refit on {len(index)} of {len(ok)}: held out {evaluate(smaller, check)}")
     return 0
 
 

@@ -461,6 +461,11 @@ def _silhouette_shape(contour: np.ndarray) -> tuple[float, float, float]:
     return area / convex, area / max(w * h, 1e-12), min(w, h) / max(w, h, 1e-12)
 
 
+def rectangularity_gap_log(rectangularity: float) -> float:
+    """``ln(max(1 − rectangularity, 1e-4))`` (the floor: contour noise of a sub-pixel outline)."""
+    return float(np.log(max(1.0 - rectangularity, 1e-4)))
+
+
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     cosine = np.dot(a, b) / (np.linalg.norm(a) * np.linalg.norm(b))
     return float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))))
@@ -477,11 +482,17 @@ def hull_features(
       (< 1 for dented, non-convex outlines);
     - ``rectangularity``: silhouette area / its minimum-area rectangle (π/4 for an ellipse,
       1 for a rectangle);
+    - ``rectangularity_gap_log``: ``ln(max(1 − rectangularity, 1e-4))``, how far the
+      silhouettes are from rectangles on a log scale (a box whose faces face both cameras is
+      at −5…−9; its hull's excess over the box grows with the sliver of side faces each view
+      sees, which is what keeps its silhouettes from being rectangles);
     - ``aspect``: short / long side of that rectangle;
     - ``hull_convexity``: hull volume / its convex hull's volume;
     - ``hull_sphericity``: π^(1/3) (6 V)^(2/3) / A of the hull;
     - ``view_angle_deg``: angle between the two first cameras' rays to the tracked point
       (median over frames);
+    - ``view_angle_offset_deg``: how far that angle is from 90° (a box's hull is tightest
+      from perpendicular views);
     - ``view_spread_deg``: largest change of a camera's viewing direction over the used frames;
     - ``frames``: number of frames intersected.
     """
@@ -502,13 +513,16 @@ def hull_features(
         d = np.array(directions)
         spread = max(spread, float(np.degrees(np.arccos(np.clip((d @ d.T).min(), -1, 1)))))
     volume, area = float(mesh.volume), float(mesh.area)
+    view_angle = float(np.median(angles))
     return {
         "solidity": float(medians[:, 0].mean()),
         "rectangularity": float(medians[:, 1].mean()),
+        "rectangularity_gap_log": rectangularity_gap_log(float(medians[:, 1].mean())),
         "aspect": float(medians[:, 2].mean()),
         "hull_convexity": volume / float(mesh.convex_hull.volume),
         "hull_sphericity": float(np.pi ** (1 / 3) * (6 * volume) ** (2 / 3) / area),
-        "view_angle_deg": float(np.median(angles)),
+        "view_angle_deg": view_angle,
+        "view_angle_offset_deg": abs(view_angle - 90.0),
         "view_spread_deg": spread,
         "frames": float(len(usable)),
     }

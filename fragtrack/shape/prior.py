@@ -4,17 +4,22 @@ A visual hull from two (or a few) views is an upper bound; the true volume is a 
 ``ρ = V_true / V_hull`` of it that depends on the shape and its orientation (π/4·… for smooth
 bodies, 1 for a box aligned with the cameras, ~0.5 for an edge-on wedge). ``ρ`` cannot be
 measured from the silhouettes alone, but it correlates with what can: how convex and how
-rectangular the silhouettes are, how the hull fills its own convex hull, its sphericity, and
-how much the viewing directions change along the track (more directions cut the hull closer).
+rectangular the silhouettes are (also on a log scale of the gap to a rectangle, which resolves
+boxes facing the cameras, whose ρ approaches 1), how the hull fills its own convex hull, its
+sphericity, and how much the viewing directions change along the track (more directions cut
+the hull closer).
 
 The prior is a *linear quantile regression* of ``log ρ`` on those features (standardized),
 one fit per quantile (5 %, 50 %, 95 %), by linear programming (scipy HiGHS). It is calibrated
 on synthetic fragments (``benchmarks/calibrate_shape_prior.py``: Voronoi cells and rocks in
-random orientations on random tracks through paper-like rigs) and validated on others
-(``benchmarks/bench_shape.py``). The calibration is shipped as data,
-``fragtrack/data/shape_prior_v1.json``, with its version, the features, their training
-ranges and the calibration's provenance. It describes the synthetic population: for a very
-different population (e.g. flakes, rods) recalibrate.
+random orientations, and box-like fragments — cuboids, some with cut corners or edges — aligned
+with the cameras, near-aligned or in random orientations, on random tracks through paper-like
+rigs) and validated on others (``benchmarks/bench_shape.py``). The calibration is shipped as
+data, ``fragtrack/data/shape_prior_v<N>.json``, with its version, the features, their training
+ranges and the calibration's provenance. Version 2 (the default) added the boxes and the
+features that tell them apart; version 1 (cells and rocks only) stays loadable with
+``shipped_prior(1)``. A prior describes its synthetic population: for a very different
+population (e.g. flakes, rods) recalibrate.
 """
 
 from __future__ import annotations
@@ -31,11 +36,14 @@ from scipy.optimize import linprog
 from fragtrack.errors import CalibrationError, InputError
 
 PRIOR_FORMAT = "fragtrack.shape_prior"
-PRIOR_VERSION = 1
-SHIPPED_PRIOR = "shape_prior_v1.json"
+PRIOR_VERSION = 2
+SHIPPED_PRIORS = {1: "shape_prior_v1.json", 2: "shape_prior_v2.json"}
+"""Shipped calibrations by version (package data under ``fragtrack/data``)."""
+SHIPPED_PRIOR = SHIPPED_PRIORS[PRIOR_VERSION]
 FEATURES = (
     "solidity",
     "rectangularity",
+    "rectangularity_gap_log",
     "aspect",
     "hull_convexity",
     "hull_sphericity",
@@ -52,7 +60,7 @@ class ShapePrior:
     Attributes
     ----------
     version : int
-        Calibration version (the ``v1`` of the file name).
+        Calibration version (the ``v2`` of the file name).
     features : tuple of str
         Feature names, in the order of the coefficients' columns.
     quantiles : tuple of float
@@ -254,11 +262,24 @@ def prior_from_json(text: str, *, source: str = "<prior>") -> ShapePrior:
 
 
 def prior_to_json(prior: ShapePrior) -> str:
-    """The JSON text of a prior (what ``fragtrack/data/shape_prior_v1.json`` holds)."""
+    """The JSON text of a prior (what ``fragtrack/data/shape_prior_v2.json`` holds)."""
     return json.dumps(prior.to_dict(), indent=2) + "\n"
 
 
-def shipped_prior() -> ShapePrior:
-    """The prior shipped with fragtrack (package data ``fragtrack/data/shape_prior_v1.json``)."""
-    resource = resources.files("fragtrack") / "data" / SHIPPED_PRIOR
-    return prior_from_json(resource.read_text(encoding="utf-8"), source=str(resource))
+def shipped_prior(version: int = PRIOR_VERSION) -> ShapePrior:
+    """A prior shipped with fragtrack (package data ``fragtrack/data/shape_prior_v<N>.json``).
+
+    Parameters
+    ----------
+    version : int
+        One of :data:`SHIPPED_PRIORS`; default the current one.
+    """
+    if version not in SHIPPED_PRIORS:
+        raise InputError(f"is {version!r}", field="version", expected=str(sorted(SHIPPED_PRIORS)))
+    resource = resources.files("fragtrack") / "data" / SHIPPED_PRIORS[version]
+    prior = prior_from_json(resource.read_text(encoding="utf-8"), source=str(resource))
+    if prior.version != version:
+        raise InputError(
+            f"holds version {prior.version}", path=str(resource), expected=f"version {version}"
+        )
+    return prior
