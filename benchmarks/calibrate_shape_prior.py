@@ -60,12 +60,7 @@ def rows_for(jobs: list[Job], workers: int) -> pd.DataFrame:
 
 def _with_derived(frame: pd.DataFrame) -> pd.DataFrame:
     """Add features that are functions of others to rows cached before they existed
-    (``view_angle_offset_deg`` = |``view_angle_deg`` − 90|, ``rectangularity_gap_log``, as in
-    :func:`fragtrack.shape.hull.hull_features`)."""
-    if "feature_view_angle_offset_deg" not in frame and "feature_view_angle_deg" in frame:
-        frame = frame.assign(
-            feature_view_angle_offset_deg=(frame["feature_view_angle_deg"] - 90.0).abs()
-        )
+    (``rectangularity_gap_log``, as in :func:`fragtrack.shape.hull.hull_features`)."""
     if "feature_rectangularity_gap_log" not in frame and "feature_rectangularity" in frame:
         frame = frame.assign(
             feature_rectangularity_gap_log=frame["feature_rectangularity"].map(

@@ -491,8 +491,6 @@ def hull_features(
     - ``hull_sphericity``: π^(1/3) (6 V)^(2/3) / A of the hull;
     - ``view_angle_deg``: angle between the two first cameras' rays to the tracked point
       (median over frames);
-    - ``view_angle_offset_deg``: how far that angle is from 90° (a box's hull is tightest
-      from perpendicular views);
     - ``view_spread_deg``: largest change of a camera's viewing direction over the used frames;
     - ``frames``: number of frames intersected.
     """
@@ -513,7 +511,6 @@ def hull_features(
         d = np.array(directions)
         spread = max(spread, float(np.degrees(np.arccos(np.clip((d @ d.T).min(), -1, 1)))))
     volume, area = float(mesh.volume), float(mesh.area)
-    view_angle = float(np.median(angles))
     return {
         "solidity": float(medians[:, 0].mean()),
         "rectangularity": float(medians[:, 1].mean()),
@@ -521,8 +518,7 @@ def hull_features(
         "aspect": float(medians[:, 2].mean()),
         "hull_convexity": volume / float(mesh.convex_hull.volume),
         "hull_sphericity": float(np.pi ** (1 / 3) * (6 * volume) ** (2 / 3) / area),
-        "view_angle_deg": view_angle,
-        "view_angle_offset_deg": abs(view_angle - 90.0),
+        "view_angle_deg": float(np.median(angles)),
         "view_spread_deg": spread,
         "frames": float(len(usable)),
     }
