@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from fragtrack.shape.hull import HullResult
-from fragtrack.shape.prior import calibrate
+from fragtrack.shape.hull import HullResult, fragment_hull
+from fragtrack.shape.prior import calibrate, shipped_prior
 from fragtrack.shape.volume import (
     estimate_volume,
     fragment_properties,
@@ -15,6 +15,7 @@ from fragtrack.shape.volume import (
     sphericity,
 )
 from fragtrack.synth.shapes import sphere
+from tests.shape.scenes import contours_of, perpendicular_rig
 
 
 def _prior():
@@ -97,3 +98,20 @@ def test_extrapolation_widens_the_interval_to_the_bound():
     assert estimate.extrapolated
     assert estimate.volume_hi_mm3 == pytest.approx(hull.volume_band_hi_mm3)
     assert estimate.volume_lo_mm3 < estimate.volume_mm3 < estimate.volume_hi_mm3
+
+
+def test_paper_box_case_with_the_shipped_prior():
+    # The paper's case (issue 5): a 10×8×6 mm box, faces towards both cameras of an exactly
+    # perpendicular rig, 20 mm track (5 frames). Its hull is within 0.5 % of the box; the
+    # shipped prior (v2, with boxes in precise rigs in its population) must bring the estimate
+    # within the issue's 1 % and its interval must hold the truth.
+    cameras = perpendicular_rig(300.0, 1024 * 300.0 / 120.0)
+    box = trimesh.creation.box((10.0, 8.0, 6.0))
+    direction = np.ones(3) / np.sqrt(3.0)
+    positions = {
+        f: np.array([0.0, 0.0, 300.0]) + (f / 4 - 0.5) * 20.0 * direction for f in range(5)
+    }
+    hull = fragment_hull(contours_of(cameras, box, positions), cameras, positions)
+    estimate = estimate_volume(hull, shipped_prior())
+    assert estimate.volume_mm3 == pytest.approx(box.volume, rel=0.01)
+    assert estimate.volume_lo_mm3 <= box.volume <= estimate.volume_hi_mm3
