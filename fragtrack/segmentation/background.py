@@ -237,9 +237,14 @@ def _pieces(
     half = coverage >= config.contour_level
     half &= region
     half_u8 = half.view(np.uint8)
+    cores = cv2.erode(half_u8, _DILATE)
+    # The cores of different pieces are apart: with fewer than two connected sets of core
+    # pixels there are fewer than two cored pieces (the common case, decided cheaply).
+    if cv2.connectedComponents(cores, connectivity=8)[0] < 3:
+        return [region]
     n, labels, stats, _ = cv2.connectedComponentsWithStats(half_u8, connectivity=8)
     cored = np.zeros(n, dtype=bool)
-    cored[labels[cv2.erode(half_u8, _DILATE).view(bool)]] = True
+    cored[labels[cores.view(bool)]] = True
     cored &= stats[:, cv2.CC_STAT_AREA] >= config.min_pixels
     cored[0] = False
     if np.count_nonzero(cored) < 2:
