@@ -11,9 +11,11 @@ Definitions used in the results:
 - **std**: ``σ0 · sqrt(diag((JᵀJ)⁻¹))`` of each intrinsic parameter, from OpenCV's
   ``stdDeviationsIntrinsics`` of the final adjustment.
 - **object-point RMS** (mm, X/Y/Z): a second, self-calibrating adjustment in which the board
-  points are unknowns too (``cv2.calibrateCameraROExtended``, Strobl & Hirzinger's
-  object-releasing method; one corner and one Z fixed for the datum); the RMS over all points of
-  the standard deviations it gives each coordinate — the paper's "RMS X, Y, Z".
+  points are unknowns too (Strobl & Hirzinger's object-releasing method, as
+  ``cv2.calibrateCameraROExtended``: the first point, point ``cols − 1`` and the last point's Z
+  fixed for the datum; :mod:`.object_precision` gives the same figures in a fraction of the
+  time); the RMS over all points of the standard deviations it gives each coordinate — the
+  paper's "RMS X, Y, Z".
 - **outlier views**: one at a time, the worst view is dropped and the camera refitted while its
   per-view RMS exceeds both ``median + mad_k · 1.4826 · MAD`` and ``ratio_k × median`` of the
   current fit's per-view RMS. The MAD test alone would flag ordinary views when all views agree
@@ -29,6 +31,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from fragtrack.calibration.object_precision import object_point_std
 from fragtrack.errors import CalibrationError, InputError
 from fragtrack.records import Camera
 from fragtrack.synth.targets import BoardSpec
@@ -138,31 +141,6 @@ def _fit(
     return cv2.calibrateCameraExtended(
         obj, img, image_size, None, None, flags=flags, criteria=_CRITERIA
     )
-
-
-def _object_point_rms(
-    object_points: np.ndarray,
-    views: list[np.ndarray],
-    image_size: tuple[int, int],
-    board: BoardSpec,
-    K: np.ndarray,
-    dist: np.ndarray,
-    flags: int,
-) -> np.ndarray:
-    obj = [object_points.astype(np.float32)] * len(views)
-    img = [v.astype(np.float32).reshape(-1, 1, 2) for v in views]
-    result = cv2.calibrateCameraROExtended(
-        obj,
-        img,
-        image_size,
-        board.cols - 1,
-        K.copy(),
-        dist.copy(),
-        flags=flags,
-        criteria=_CRITERIA,
-    )
-    std_obj = np.asarray(result[8], dtype=np.float64).reshape(-1, 3)
-    return np.sqrt(np.mean(std_obj**2, axis=0))
 
 
 def calibrate_intrinsics(
@@ -315,13 +293,19 @@ def calibrate_intrinsics(
     per_view = {n: per_view[n] for n in names if n in per_view}
     poses = {n: _pose_matrix(rvecs[i], tvecs[i]) for i, n in enumerate(active)}
     complete = all(int(c) == board.n_points for c in counts)
-    object_rms = (
-        _object_point_rms(
-            object_points, [detected[n][1] for n in active], (width, height), board, K, dist, flags
+    object_rms = None
+    if object_point_precision and complete:
+        std_points = object_point_std(
+            object_points,
+            [detected[n][1] for n in active],
+            rvecs,
+            tvecs,
+            K,
+            dist5,
+            i_fixed=board.cols - 1,
+            fix_k3=not k3_free,
         )
-        if object_point_precision and complete
-        else None
-    )
+        object_rms = np.sqrt(np.mean(std_points**2, axis=0))
     return IntrinsicCalibration(
         camera=camera,
         rms_px=float(np.sqrt(residual_ss / n_points)),
