@@ -1,9 +1,9 @@
 """Intrinsic calibration against the truth of synthetic board images.
 
-The foundation's board (9×6 inner corners, 6 mm squares, as ``fragtrack synth`` writes) is
-rendered 16 times through camera 0 of the paper-like rig (1024², f ≈ 2600 px, Brown
-distortion). Issue 3's synthetic targets: focal length within 0.1 %, principal point within
-0.5 px, residual distortion below 0.05 px across the image.
+The board of ``fragtrack synth`` (``writer.BOARD``: 23×16 corners of 3 mm) in the views of
+``NARROW_FIELD_DESIGN`` (tilts 30–60°, rolls 0/90/180/270°), through camera 0 of the paper-like
+rig (1024², f ≈ 2600 px, Brown distortion). Issue 3's synthetic targets: focal length within
+0.1 %, principal point within 0.5 px, residual distortion below 0.05 px across the image.
 """
 
 from __future__ import annotations
@@ -16,9 +16,8 @@ from fragtrack.calibration.compare import residual_distortion_px
 from fragtrack.camera import project
 from fragtrack.synth import targets
 from fragtrack.synth.rig import make_rig
-from fragtrack.synth.targets import BoardSpec, render_board_views
-
-BOARD = BoardSpec("chessboard", 9, 6, 6.0)
+from fragtrack.synth.targets import NARROW_FIELD_DESIGN, BoardSpec, render_board_views
+from fragtrack.synth.writer import BOARD
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +27,9 @@ def camera():
 
 @pytest.fixture(scope="module")
 def rendered(camera):
-    views = render_board_views(camera, BOARD, 16, np.random.default_rng(1))
+    views = render_board_views(
+        camera, BOARD, 16, np.random.default_rng(1), design=NARROW_FIELD_DESIGN
+    )
     points = [detect_board(view.image, BOARD) for view in views]
     return views, points
 
@@ -40,56 +41,66 @@ def _oriented(points: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return points
 
 
+def _assert_focal_and_distortion(est, camera) -> None:
+    assert abs(est.fx / camera.fx - 1) < 1e-3 and abs(est.fy / camera.fy - 1) < 1e-3
+    assert residual_distortion_px(est, camera) < 0.05
+
+
 def test_rendered_corners_are_found_within_a_tenth_of_a_pixel(rendered) -> None:
     views, points = rendered
-    assert all(p is not None for p in points)
+    assert all(p is not None for p in points)  # also the 60° tilts and the 90° rolls
     error = np.vstack(
         [_oriented(p, v.corners_px) - v.corners_px for p, v in zip(points, views, strict=True)]
     )
     rms = float(np.sqrt(np.mean(np.sum(error**2, axis=1))))
-    assert rms < 0.1  # the issue's "0.1 px corner noise"; measured ≈ 0.03 px
+    assert rms < 0.1  # the issue's "0.1 px corner noise"; measured ≈ 0.035 px
     assert np.all(np.abs(error.mean(axis=0)) < 0.01)  # and no bias
 
 
-def test_intrinsics_from_rendered_boards(camera, rendered) -> None:
+def test_intrinsics_from_rendered_boards_meet_all_three_targets(camera, rendered) -> None:
     _, points = rendered
     result = calibrate_intrinsics(points, BOARD, (camera.width, camera.height))
     est = result.camera
     assert not result.rejected
-    # Targets met: focal length within 0.1 %, residual distortion below 0.05 px.
-    assert abs(est.fx / camera.fx - 1) < 1e-3 and abs(est.fy / camera.fy - 1) < 1e-3
-    assert residual_distortion_px(est, camera) < 0.05
-    # The principal point: with f ≈ 2600 px on a 1024² sensor (±11° field) it is correlated with
-    # the decentring terms and the board tilts; its std from the adjustment is ≈ 0.8 px for
-    # these 16 views of 54 corners, so the 0.5 px target is NOT met by this board set (see the
-    # benchmark). We check that the error is what the reported std says (3 σ).
+    _assert_focal_and_distortion(est, camera)
+    # 16 views × 368 corners at ≈ 0.035 px: σ(cx), σ(cy) ≈ 0.25–0.3 px from the adjustment (the
+    # principal point of a ±11° camera is nearly interchangeable with a rotation of the board
+    # plus the decentring terms). The target holds here; across 6 cameras the benchmark's worst
+    # is 0.35 px — under 2 σ, not 3 σ, of margin (benchmarks/RESULTS.md, Calibration).
     for key, true_value in (("cx", camera.cx), ("cy", camera.cy)):
         error = getattr(est, key) - true_value
-        assert abs(error) < 3.0 * result.std[key]
-        assert result.std[key] < 1.5
-    # σ0 (per image coordinate) matches the detection noise: ≈ 0.03 px / √2
-    assert 0.01 < result.sigma0_px < 0.04
+        assert abs(error) < 0.5
+        assert abs(error) < 3.0 * result.std[key] and result.std[key] < 0.35
+    # σ0 (per image coordinate) matches the detection noise: ≈ 0.035 px / √2
+    assert 0.015 < result.sigma0_px < 0.035
+    # the object-point precision, the paper's 2–3 µm figure: micrometres here too
+    assert result.object_point_rms_mm is not None
+    assert np.all((result.object_point_rms_mm > 2e-4) & (result.object_point_rms_mm < 5e-3))
 
 
 def test_intrinsics_from_true_corners_with_tenth_pixel_noise(camera) -> None:
-    # The issue's stated condition, 0.1 px corner noise (2D RMS), on the paper's 36 views:
-    # corners are the exact projections of the rendered poses plus Gaussian noise.
+    # The issue's stated condition, 0.1 px corner noise (2D RMS), on the paper's 36 views of
+    # the same design: corners are the exact projections of the poses plus Gaussian noise.
     rng = np.random.default_rng(3)
-    grid = [(a, b) for a in (0.25, 0.5, 0.75) for b in (0.25, 0.5, 0.75)]
     local = camera.with_pose(np.eye(3), np.zeros(3))
     points = []
-    for index in range(36):
-        pose = targets._sample_board_pose(camera, BOARD, rng, grid[index % 9], 45.0)
+    for pose in targets.sample_view_poses(camera, BOARD, 36, rng, NARROW_FIELD_DESIGN):
         truth = project(local.with_pose(pose[:3, :3], pose[:3, 3]), BOARD.object_points())
         points.append(truth + rng.normal(0.0, 0.1 / np.sqrt(2), truth.shape))
-    result = calibrate_intrinsics(points, BOARD, (camera.width, camera.height))
+    result = calibrate_intrinsics(
+        points, BOARD, (camera.width, camera.height), object_point_precision=False
+    )
     est = result.camera
-    assert abs(est.fx / camera.fx - 1) < 1e-3 and abs(est.fy / camera.fy - 1) < 1e-3
-    # 0.1 px noise over 36 × 54 corners: σ0 is 0.1/√2 per coordinate
-    assert result.sigma0_px == pytest.approx(0.1 / np.sqrt(2), rel=0.1)
+    # Focal length and residual distortion meet their targets (worst of 6 cameras in the
+    # benchmark: 0.011 %, 0.029 px).
+    _assert_focal_and_distortion(est, camera)
+    # 0.1 px noise over 36 × 368 corners: σ0 is 0.1/√2 per coordinate
+    assert result.sigma0_px == pytest.approx(0.1 / np.sqrt(2), rel=0.05)
+    # The principal point target (0.5 px) is NOT met with margin at this noise: σ(cx), σ(cy)
+    # ≈ 0.4 px. We check that the error is what the reported std says, and that std.
     for key, true_value in (("cx", camera.cx), ("cy", camera.cy)):
         assert abs(getattr(est, key) - true_value) < 3.0 * result.std[key]
-    assert residual_distortion_px(est, camera) < 0.15  # 3× the noise-free target's 0.05 px
+        assert result.std[key] < 0.5
 
 
 def test_circle_grid_meets_all_three_targets(camera) -> None:
