@@ -114,6 +114,59 @@ def test_bit_depth_and_bad_arguments() -> None:
         render_board_views(camera, board, 1, np.random.default_rng(1), max_tilt_deg=85.0)
 
 
+def test_narrow_field_design_tilts_rolls_and_covers_the_image(rig) -> None:
+    # Poses only (no rendering): the views of fragtrack synth's board for a 1024², f ≈ 2600 px
+    # camera have tilts of 30–60°, rolls near 0/90/180/270°, and reach the image corners.
+    camera = rig.cameras[0]
+    board = BoardSpec("chessboard", 23, 16, 3.0)
+    design = targets.NARROW_FIELD_DESIGN
+    poses = targets.sample_view_poses(camera, board, 36, np.random.default_rng(2), design)
+    local = camera.with_pose(np.eye(3), np.zeros(3))
+    tilts, rolls, corners = [], [], []
+    for pose in poses:
+        rotation = pose[:3, :3]
+        tilts.append(np.degrees(np.arccos(abs(rotation[2, 2]))))
+        # roll: R = tilt · Rz(roll), the tilt about an in-plane axis is the smallest rotation
+        # taking the optical axis to the board normal; undo it and read Rz
+        normal = rotation[:, 2]
+        axis = np.cross([0.0, 0.0, 1.0], normal)
+        angle = np.arcsin(np.linalg.norm(axis))
+        angle = angle if normal[2] > 0 else np.pi - angle
+        tilt = cv2.Rodrigues(axis / np.linalg.norm(axis) * angle)[0]
+        roll = tilt.T @ rotation
+        rolls.append(np.degrees(np.arctan2(roll[1, 0], roll[0, 0])) % 360.0)
+        uv = project(local.with_pose(rotation, pose[:3, 3]), board.object_points())
+        assert np.all((uv > 0) & (uv < camera.width - 1))
+        corners.append(uv)
+    # the tilt about a random axis composed with the roll: within 30–60° up to rounding
+    assert min(tilts) > 29.0 and max(tilts) < 60.5
+    # four roll orientations, each used by 9 views, ±15° about them
+    rolls = np.array(rolls)
+    nearest = np.rint(rolls / 90.0).astype(int) % 4
+    assert np.bincount(nearest, minlength=4).tolist() == [9, 9, 9, 9]
+    offset = (rolls - 90.0 * nearest + 180.0) % 360.0 - 180.0
+    assert np.all(np.abs(offset) <= 15.0 + 1e-6)
+    # some board corner comes within 100 px of each image corner (the pattern keeps 1.5 squares
+    # of margin inside the image, ≈ 45 px at ≈ 250 mm, i.e. ≈ 65 px along the diagonal)
+    points = np.vstack(corners)
+    for u in (0.0, camera.width - 1.0):
+        for v in (0.0, camera.height - 1.0):
+            assert np.min(np.hypot(points[:, 0] - u, points[:, 1] - v)) < 100.0
+
+
+def test_view_design_checks_its_fields() -> None:
+    with pytest.raises(InputError, match="max_tilt_deg"):
+        targets.ViewDesign(max_tilt_deg=80.0)
+    with pytest.raises(InputError, match="min_tilt_frac"):
+        targets.ViewDesign(min_tilt_frac=1.5)
+    with pytest.raises(InputError, match="roll_steps"):
+        targets.ViewDesign(roll_steps=0)
+    with pytest.raises(InputError, match="roll_jitter_deg"):
+        targets.ViewDesign(roll_jitter_deg=-1.0)
+    with pytest.raises(InputError, match="fill"):
+        targets.ViewDesign(fill=(1.2, 0.8))
+
+
 def test_sphere_layout_is_spread_visible_and_not_coplanar(rig) -> None:
     rng = np.random.default_rng(5)
     layout = targets.sphere_target_layout(rng, rig=rig)

@@ -233,9 +233,11 @@ def _view_pose(
     index: int,
     order: np.ndarray,
 ) -> np.ndarray:
-    """Pose of view ``index``: image position ``_GRID[order[index % 9]]``, its roll orientation."""
+    """Pose of view ``index``: image position ``_GRID[order[index % 9]]``, orientation
+    ``index % roll_steps``."""
     steps = design.roll_steps
-    roll_deg = 360.0 / steps * ((index + index // len(_GRID)) % steps)
+    # 9 positions and 4 orientations: over 36 views, every position in every orientation once
+    roll_deg = 360.0 / steps * (index % steps)
     return _sample_board_pose(
         camera,
         board,
