@@ -53,6 +53,7 @@ def _tracks(store: ArtifactStore, experiment_id: str) -> pd.DataFrame:
     for column in TRACKS.names:
         if column not in frame:  # a store written before the centre columns
             frame[column] = np.nan
+    frame["centre_source"] = ""  # the baseline: smoothed from the silhouette centroids
     return conform(frame, TRACKS)
 
 
