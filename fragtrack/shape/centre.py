@@ -15,21 +15,22 @@ fitted acceleration by several % of g; ``benchmarks/RESULTS.md``). Once the frag
    ``X ← r − b(X)`` from ``X = r``, a fixed-point iteration that converges at the rate of
    ``|∂b/∂X|`` (≈ 0.02 mm per mm here), so two rounds leave < 1e-4 mm.
 
-The silhouette's moments come without rasterising: for a closed mesh the faces whose
-projection has positive signed area cover every image point as many times as it has such
-layers, so the boundary of that set of faces (the edges between a positive and a non-positive
-face, oriented as in the positive one) winds once around every point of the silhouette where
-the surface folds over itself nowhere in that view. Green's theorem over those oriented edges
-(their end points distorted into pixels) gives the area and first moments exactly up to the
-straight-chord error of the distortion over one mesh edge (< 1e-4 px for these rigs). Where a
-view does fold the surface (a deep concavity seen edge-on), the doubly covered part counts
-twice; :func:`silhouette_moments` reports the covered area next to the union's lower bound so
-that a test can check it. All frames are done at once with numpy (≈ 0.1 ms per frame and
-camera for a 10 000-face hull).
+The silhouette's moments come from the hull's contour edges, not from a raster of its faces:
+the faces that see the camera cover every image point as many times as the surface has layers
+there, so the edges between a facing and a non-facing face (oriented as in the facing one)
+wind around every point of the silhouette at least once, more often where the surface folds
+over itself in that view (visual hulls do: Green's theorem over those edges alone was off by
+up to 7 px). :func:`silhouette_moments` distorts the edges' end points into pixels (the
+straight-chord error over one mesh edge is < 1e-4 px for these rigs), cuts them with 4 scan
+lines per pixel row and integrates, along each line, the intervals whose winding number is
+not 0: the union, exact along each line. Faces whose facing cannot change over the places
+asked for are settled once. All frames are done at once with numpy.
 
-What remains is constant for a fragment that does not rotate: the hull's centroid is not the
-true centre of mass (the visual hull is larger than the fragment), which no longer varies
-along the track, so velocities and the fitted acceleration lose the drift.
+What remains is constant for a fragment that does not rotate and a hull of the right shape:
+the hull's centroid is not the true centre of mass (the visual hull is larger than the
+fragment), but that no longer varies along the track. A hull cut along the track's own
+drifting positions, though, inherits part of the drift: :func:`registered_centres` re-cuts it
+along its corrected path (``benchmarks/RESULTS.md``, "Centre of mass from the hull").
 """
 
 from __future__ import annotations
