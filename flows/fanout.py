@@ -12,10 +12,11 @@ from prefect.cache_policies import NO_CACHE
 from prefect.futures import PrefectFuture, as_completed
 from prefect.transactions import BaseTransaction
 
-from flows.experiment import RUN_STAGE, run_experiment_flow, run_is_fresh
+from flows.experiment import RUN_STAGE, pipeline_config, run_experiment_flow, run_is_fresh
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from tasks.artifacts import Progress
+from tasks.retry import retry_on_transient_io
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,7 @@ def run_experiments(
     """
     if max_concurrent < 1:
         raise ValueError(f"max_concurrent is {max_concurrent}; expected at least 1")
+    settings = pipeline_config(config).orchestration
     progress = Progress(progress_key, len(jobs), f"experiments done of {len(jobs)}")
     pending = list(enumerate(jobs))
     running: dict[PrefectFuture[dict[str, Any]], int] = {}
@@ -111,14 +113,27 @@ def run_experiments(
                 }
                 progress.advance()
                 continue
-            future = run_experiment.with_options(task_run_name=f"run-{job.experiment_id}").submit(
-                job, store.spec, config
-            )
+            future = run_experiment.with_options(
+                task_run_name=f"run-{job.experiment_id}",
+                retries=settings.retries,
+                retry_delay_seconds=settings.retry_backoff_s,
+                retry_condition_fn=retry_on_transient_io,
+            ).submit(job, store.spec, config)
             running[future] = index
         if not running:
             continue
         finished = next(as_completed(list(running)))
         index = running.pop(finished)
-        results[index] = finished.result()
+        outcome = finished.result(raise_on_failure=False)
+        if isinstance(outcome, BaseException):  # the run could not even start (API down)
+            job = jobs[index]
+            outcome = {
+                "experiment_id": job.experiment_id,
+                "folder": job.folder,
+                "cached": False,
+                "status": "failed",
+                "error": f"{type(outcome).__name__}: {outcome}",
+            }
+        results[index] = outcome
         progress.advance()
     return [results[index] for index in range(len(jobs))]

@@ -1,9 +1,12 @@
-"""Which failures are worth a retry: transient I/O of the store, never bad input."""
+"""Which failures are worth a retry: transient I/O of the store or the Prefect API, never
+bad input."""
 
 from __future__ import annotations
 
 import errno
 from typing import Any
+
+import httpx
 
 from fragtrack.errors import InputError, StoreError
 from fragtrack.io.store import ArtifactNotFoundError
@@ -15,12 +18,17 @@ TRANSIENT_ERRNOS = frozenset(
 
 def is_transient(exc: BaseException | None) -> bool:
     """True for errors that a second try may not meet: the store's backend failing, a
-    connection or time-out. A missing artifact, bad input or a bug are not transient."""
+    connection or time-out, a server error of the Prefect API (a 503 from its busy database).
+    A missing artifact, bad input or a bug are not transient."""
     if exc is None or isinstance(exc, ArtifactNotFoundError | InputError):
         return False
     if isinstance(exc, StoreError):
         return True
     if isinstance(exc, ConnectionError | TimeoutError):
+        return True
+    if isinstance(exc, httpx.HTTPStatusError):  # the Prefect API overloaded (503) or down
+        return exc.response.status_code >= 500
+    if isinstance(exc, httpx.TransportError):
         return True
     return isinstance(exc, OSError) and exc.errno in TRANSIENT_ERRNOS
 
