@@ -13,10 +13,10 @@ volume). A frame is left out when, in either camera:
 - the stereo match was ambiguous or split from a merged blob (``match_status``);
 - several tracks share the detection in that frame;
 - the detection touches the image border (``touches_border``);
-- its region overlaps, lies inside, contains or comes within ``contact_px`` of another
-  detection's in the same image: a fragment split by segmentation, a bright spot inside
-  another fragment's silhouette, or two fragments in contact, whose outline is then not the
-  fragment's own.
+- its region overlaps, lies inside or comes within ``contact_px`` of another detection's in
+  the same image: a fragment split by segmentation, a bright spot inside another fragment's
+  silhouette, or two fragments in contact, whose outline is then not the fragment's own. (A
+  spot nested inside the silhouette, clear of its outline, leaves that outline whole.)
 
 The hull (:func:`fragtrack.shape.hull.screen_frames`) then also leaves out frames whose
 silhouette area is inconsistent with the track's other frames.
@@ -88,7 +88,9 @@ def _region(contour: np.ndarray, origin: np.ndarray, shape: tuple[int, int]) -> 
 
 
 def in_contact(contour: np.ndarray, other: np.ndarray, contact_px: float) -> bool:
-    """Whether two contours' regions overlap, nest, or come within ``contact_px`` (pixels).
+    """Whether ``contour``'s region overlaps ``other``'s, lies inside it, or comes within
+    ``contact_px`` (pixels) of it. An ``other`` that lies wholly inside ``contour`` (a spot
+    detected apart within a silhouette) leaves ``contour``'s outline whole: not in contact.
 
     Parameters
     ----------
@@ -109,6 +111,10 @@ def in_contact(contour: np.ndarray, other: np.ndarray, contact_px: float) -> boo
     shape = (int(top[1] - origin[1]) + 1, int(top[0] - origin[0]) + 1)
     mine = _region(contour, origin, shape)
     theirs = _region(other, origin, shape)
+    if np.any(theirs) and not np.any(
+        theirs & ~cv2.erode(mine.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    ):
+        return False  # other nested inside, clear of the outline
     if contact_px > 0:
         size = 2 * int(np.ceil(contact_px)) + 1
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))

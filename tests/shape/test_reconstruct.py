@@ -68,7 +68,10 @@ def _tables(views: dict[int, dict[str, list[np.ndarray]]], border: set = frozens
 
 def test_in_contact_distinguishes_touching_nested_and_apart():
     big = _square(100.0, 100.0, 20.0)
-    assert in_contact(big, _square(100.0, 100.0, 2.0), 1.0)  # a spot inside another silhouette
+    spot = _square(100.0, 100.0, 2.0)
+    assert in_contact(spot, big, 1.0)  # a spot detected apart inside another silhouette
+    assert not in_contact(big, spot, 1.0)  # the silhouette around it keeps its outline
+    assert in_contact(big, _square(119.0, 100.0, 2.0), 1.0)  # a spot on the outline cuts it
     assert in_contact(big, _square(100.0, 100.0, 30.0), 1.0)  # inside a larger one
     assert in_contact(big, _square(122.5, 100.0, 2.0), 1.0)  # 0.5 px gap
     assert not in_contact(big, _square(126.0, 100.0, 2.0), 1.0)  # 4 px gap
@@ -90,16 +93,18 @@ def test_cut_silhouettes_are_left_out_and_the_bound_holds():
     for frame in cut_frames:
         kept, neighbour = _split(whole[frame]["cam0"], 0.08)
         views[frame]["cam0"] = [kept, neighbour]
-    spot = whole[2]["cam1"].mean(axis=0)  # a bright spot inside the silhouette, detected apart
+    # a bright spot detected apart inside the silhouette: the silhouette stays whole, but a
+    # track on the spot itself would use nothing (see test_in_contact_…)
+    spot = whole[2]["cam1"].mean(axis=0)
     views[2]["cam1"] = [whole[2]["cam1"], _square(spot[0], spot[1], 3.0)]
     far = _square(900.0, 900.0, 10.0)  # another fragment far away does not matter
     views[3]["cam0"] = [whole[3]["cam0"], far]
     tracks, detections, points = _tables(views, border={("cam1", 5)})
 
     inputs = fragment_inputs(7, tracks, detections, points, ("cam0", "cam1"))
-    assert sorted(inputs.contours_by_frame) == [0, 3]
-    assert inputs.exclusions == {"match": 0, "shared": 0, "border": 1, "contact": 3}
-    assert inputs.excluded_frames == 4
+    assert sorted(inputs.contours_by_frame) == [0, 2, 3]
+    assert inputs.exclusions == {"match": 0, "shared": 0, "border": 1, "contact": 2}
+    assert inputs.excluded_frames == 3
     screened = fragment_hull(inputs.contours_by_frame, CAMERAS, POSITIONS)
     assert screened.ok
     assert BOX.volume <= screened.volume_band_hi_mm3
