@@ -13,11 +13,10 @@ import pytest
 from prefect.artifacts import Artifact
 
 from flows.experiment import experiment_flow
+from fragtrack.commands.run import run_in_process
 from fragtrack.config import PipelineConfig, SynthConfig
-from fragtrack.io.archive import open_experiment
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
-from fragtrack.pipeline import save_tracking, track_experiment
 from fragtrack.synth.archive import synthesize_archive
 from tests.flows.prefect_api import task_states
 
@@ -85,10 +84,10 @@ def test_chunks_fail_alone_rerun_recomputes_them_tables_equal_in_process(
     progress = Artifact.get(key="segmentation-exp-000")
     assert progress is not None and float(progress.data) == pytest.approx(100.0)
 
-    # the same library pieces in one process give the same tables
+    # the in-process path (``fragtrack run --in-process``: the same library pieces, every
+    # stage, cameras segmented whole) gives the same tables
     inprocess = ArtifactStore(tmp_path / "store-inprocess")
-    result = track_experiment(open_experiment(folder), PipelineConfig(), chunk_size=CHUNK)
-    save_tracking(inprocess, result)
+    assert run_in_process(str(tmp_path / "archive"), inprocess, PipelineConfig(), quiet=True) == []
     flow_tables, own_tables = _tables(store, "exp-000"), _tables(inprocess, "exp-000")
     assert len(flow_tables["detections"]) > 0 and flow_tables["tracks"]["track_id"].nunique() == 2
     for name, table in own_tables.items():
