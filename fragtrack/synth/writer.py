@@ -43,9 +43,9 @@ from fragtrack.synth.rig import GRAVITY_RIG_MM_S2
 
 Progress = Callable[[int], None]
 BOARD = targets.BoardSpec(pattern="chessboard", cols=23, rows=16, square_mm=3.0)
-"""The calibration board: 23 × 16 inner corners of 3 mm (69 × 45 mm of pattern), dense enough
-that 36 views give f ≈ 2600 px on 1024² its principal point to ~0.5 px σ at 0.1 px corner noise
-(the foundation's 9 × 6 of 6 mm: ~2 px; benchmarks/RESULTS.md, Calibration)."""
+"""The calibration board: 23 × 16 inner corners of 3 mm (66 × 45 mm of pattern). For f ≈ 2600 px
+on 1024², 36 views give σ ≈ 0.16 px for the principal point at the rendered corners' 0.035 px
+of noise, 0.4 px at 0.1 px (the foundation's 9 × 6 of 6 mm: ~2 px; benchmarks/RESULTS.md)."""
 BOARD_VIEWS = targets.NARROW_FIELD_DESIGN
 """Views of the board: tilts 30–60°, rolls 0/90/180/270° ± 15°, pattern 1.0–1.4 × the image."""
 SPHERE_DIAMETER_MM = 13.09
