@@ -167,12 +167,16 @@ def synthetic(
                     timings.append((time.perf_counter() - start) / n_views)
                     points = [detect_board(v.image, board) for v in views]
                     detection.append(_detection_errors(views, points))
-                    result = calibrate_intrinsics(points, board, (camera.width, camera.height))
+                    result = calibrate_intrinsics(
+                        points, board, (camera.width, camera.height), object_point_precision=False
+                    )
                     rendered.append(_intrinsic_errors(result, camera, points))
                 corners = _true_corner_views(
                     camera, board, n_views, np.random.default_rng([seed, 2]), 0.1, design
                 )
-                result = calibrate_intrinsics(corners, board, (camera.width, camera.height))
+                result = calibrate_intrinsics(
+                    corners, board, (camera.width, camera.height), object_point_precision=False
+                )
                 noisy.append(_intrinsic_errors(result, camera, corners))
         for label, rows in (("rendered images", rendered), ("true corners + 0.1 px", noisy)):
             if not rows:
@@ -226,7 +230,11 @@ def synthetic_rig(
             points = [detect_board(v.image, board) for v in views]
             estimated.append(
                 calibrate_intrinsics(
-                    points, board, (camera.width, camera.height), camera_id=camera.camera_id
+                    points,
+                    board,
+                    (camera.width, camera.height),
+                    camera_id=camera.camera_id,
+                    object_point_precision=False,
                 ).camera
             )
         centred = layout - layout.mean(axis=0)
