@@ -3,9 +3,9 @@
 The mesh (object frame) is placed by ``rig_from_object`` (R, t), its vertices are projected
 with :func:`fragtrack.camera.project` (lens distortion included), and its front-facing
 triangles are filled on an ``s × s`` supersampled grid of the camera's pixels
-(``cv2.fillPoly`` with sub-pixel vertex precision). The fraction of covered sub-samples is a
-pixel's coverage, what an ideal sensor integrates; its 0.5 iso-line
-(:func:`fragtrack.segmentation.contours.outer_contour`) is the sub-pixel contour that
+(``cv2.fillConvexPoly`` per triangle with sub-pixel vertex precision: their union). The
+fraction of covered sub-samples is a pixel's coverage, what an ideal sensor integrates; its
+0.5 iso-line (:func:`fragtrack.segmentation.contours.outer_contour`) is the sub-pixel contour that
 segmentation measures on a sharp image. Edges of large triangles are straight in the distorted
 image, so the mesh is first subdivided to ``max_edge_px`` pixels, which keeps the straight-edge
 error of the distortion's curvature far below 0.01 px for the rigs here.
@@ -87,7 +87,10 @@ def coverage_map(
     canvas_xy = ((uv - [u0, v0]) + 0.5) * s - 0.5
     fixed = np.round(canvas_xy * (1 << _SHIFT_BITS)).astype(np.int32)
     canvas = np.zeros((h * s, w * s), dtype=np.uint8)
-    cv2.fillPoly(canvas, list(fixed[faces]), 1, lineType=cv2.LINE_8, shift=_SHIFT_BITS)
+    # one call per triangle: fillPoly over a list of polygons fills by the even-odd rule, which
+    # leaves holes where front faces of a non-convex mesh overlap in the image
+    for triangle in fixed[faces]:
+        cv2.fillConvexPoly(canvas, triangle, 1, lineType=cv2.LINE_8, shift=_SHIFT_BITS)
     coverage = canvas.reshape(h, s, w, s).mean(axis=(1, 3), dtype=np.float64)
     return coverage, (u0, v0)
 
