@@ -379,14 +379,19 @@ def track_experiment(
 
 
 def save_tracking(store: ArtifactStore, result: TrackingResult) -> dict[str, str]:
-    """Write the four tables of ``result`` to the store; returns table name → key."""
+    """Write the four tables of ``result`` to the store; returns table name → key.
+
+    The tracks go to ``tracking/tracks.parquet`` (:attr:`ExperimentKeys.tracked`); the shape
+    stage's merge (:func:`fragtrack.reconstruction.merge_centred_tracks`) writes the final
+    ``tracks.parquet`` from them.
+    """
     keys = store.experiment(result.experiment_id)
     written = {}
     for name, key, frame, schema in (
         ("detections", keys.detections, result.detections, DETECTIONS),
         ("matches", keys.matches, result.matches, MATCHES),
         ("points", keys.points, result.points, POINTS),
-        ("tracks", keys.tracks, result.tracks, TRACKS),
+        ("tracks", keys.tracked, result.tracks, TRACKS),
     ):
         store.write_table(key, frame, schema)
         written[name] = key

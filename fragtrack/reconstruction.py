@@ -55,7 +55,7 @@ def load_tracking_tables(store: ArtifactStore, experiment_id: str) -> TrackingTa
     """Read an experiment's tracks, detections and points from the store."""
     keys = store.experiment(experiment_id)
     return TrackingTables(
-        tracks=store.read_table(keys.tracks, TRACKS),
+        tracks=store.read_table(keys.tracked, TRACKS),
         detections=store.read_table(keys.detections, DETECTIONS),
         points=store.read_table(keys.points, POINTS),
     )
@@ -166,13 +166,15 @@ def _update_motion(row: dict[str, object], rows: pd.DataFrame) -> None:
 def merge_centred_tracks(
     store: ArtifactStore, experiment_id: str, fragments: pd.DataFrame
 ) -> pd.DataFrame:
-    """Put the hull-centred rows of every fragment with a hull into ``tracks.parquet``.
+    """Write ``tracks.parquet``: the track stage's table with the hull-centred rows of every
+    fragment with a hull.
 
     The rows of fragments without a hull (or ``failed``) are left as tracking wrote them,
-    with their silhouette centre. Returns the tracks table written.
+    with their silhouette centre. The track stage's own table (``tracking/tracks.parquet``)
+    is read, never changed, so merging again gives the same file. Returns the table written.
     """
     keys = store.experiment(experiment_id)
-    tracks = store.read_table(keys.tracks, TRACKS)
+    tracks = store.read_table(keys.tracked, TRACKS)
     with_hull = fragments[(fragments["status"] == "ok") & (fragments["mesh_file"] != "")]
     replaced = []
     for track_id in sorted(int(t) for t in with_hull["track_id"]):
@@ -184,7 +186,7 @@ def merge_centred_tracks(
         kept = tracks[~tracks["track_id"].isin(ids)]
         tracks = pd.concat([kept, *replaced], ignore_index=True)
         tracks = tracks.sort_values(["track_id", "frame"], kind="stable").reset_index(drop=True)
-        store.write_table(keys.tracks, tracks, TRACKS)
+    store.write_table(keys.tracks, tracks, TRACKS)
     return tracks
 
 

@@ -41,7 +41,7 @@ def shape_config(settings: PipelineConfig) -> dict[str, Any]:
 
 def track_ids(store: ArtifactStore, experiment_id: str) -> list[int]:
     """The fragments (track ids) of an experiment's tracks table."""
-    tracks = store.read_table(store.experiment(experiment_id).tracks, TRACKS)
+    tracks = store.read_table(store.experiment(experiment_id).tracked, TRACKS)
     return sorted(int(t) for t in tracks["track_id"].unique())
 
 

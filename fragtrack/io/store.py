@@ -5,6 +5,9 @@ Keys are relative POSIX paths below the store's root. Per experiment (see
 
     <experiment_id>/detections.parquet   matches.parquet   points.parquet   tracks.parquet
     <experiment_id>/fragments.parquet
+    <experiment_id>/tracking/tracks.parquet   the tracks as the track stage wrote them
+                                          (silhouette centres); tracks.parquet is written once,
+                                          by the shape stage's merge, with the hull centres
     <experiment_id>/meshes/<track_id>.glb
     <experiment_id>/manifest/...          one JSON entry per stage and fragment (manifest.py)
     <experiment_id>/manifest.json         the merged manifest, a snapshot for people
@@ -137,6 +140,13 @@ class ExperimentKeys:
     @property
     def fragments(self) -> str:
         return self.table("fragments")
+
+    @property
+    def tracked(self) -> str:
+        """The tracks as the track stage wrote them (silhouette centres), before the shape
+        stage's merge writes :attr:`tracks`: each key has one writer, so each manifest entry's
+        output digests stay true."""
+        return f"{self.experiment_id}/tracking/tracks.parquet"
 
     def mesh(self, track_id: int) -> str:
         """The key of track ``track_id``'s closed mesh (GLB)."""

@@ -64,11 +64,12 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
     # tables with the schema's columns), never on the failed one
     tracked = read_entry(store, "exp-a", "track")
     assert tracked is not None and tracked.status == "completed"
-    names = ("detections", "matches", "points", "tracks")
+    # its tracks go to tracking/tracks.parquet; the export step writes tracks.parquet
+    names = ("detections", "matches", "points", "tracking/tracks")
     assert sorted(tracked.outputs) == sorted(f"exp-a/{name}.parquet" for name in names)
     summary_key = "exp-a/experiment.json"
     assert tracked.input_digests[summary_key] == first_a.outputs[summary_key]
-    for name in names:
+    for name in (*names, "tracks"):
         assert len(store.read_table(f"exp-a/{name}.parquet")) == 0
     assert read_entry(store, "exp-bad", "track") is None
     segmentation = Artifact.get(key="segmentation-exp-a")

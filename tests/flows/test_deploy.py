@@ -298,12 +298,10 @@ def test_process_worker_runs_the_archive_and_rerun_deployments(deployed, tmp_pat
             for e in first.entries
             if (e.stage, e.fragment_id) != ("shape", 1) and e.stage not in ("export", "run")
         }
-        merged = set(first.entry("export").outputs)  # rewritten by the merge (tracks.parquet)
         mtimes = {
             key: (store / key).stat().st_mtime_ns
             for entry in kept.values()
             for key in entry.outputs
-            if key not in merged
         }
         shutil.rmtree(blocker)
         rerun = _run(

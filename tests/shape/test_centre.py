@@ -212,7 +212,7 @@ def test_merge_puts_the_centred_rows_of_fragments_with_a_hull_into_tracks(tmp_pa
         pd.concat([_rows(t, raw, track_id=3), _rows(t, raw + 5.0, track_id=4)]),
         MotionConfig(window_frames=11),
     )
-    store.write_table(keys.tracks, tracks, TRACKS)
+    store.write_table(keys.tracked, tracks, TRACKS)  # the track stage's table
     centred = centre_track(tracks[tracks["track_id"] == 3], shape.mesh, cameras[0], cameras[1])
     for track_id in (3, 4):  # 4 has a stale centred table from a run that had a hull
         table = centred.assign(track_id=track_id)
@@ -228,3 +228,6 @@ def test_merge_puts_the_centred_rows_of_fragments_with_a_hull_into_tracks(tmp_pa
     assert set(four["centre_source"]) == {"silhouette"}  # no hull now: left as tracked
     np.testing.assert_array_equal(three["x_raw_mm"], tracks[tracks["track_id"] == 3]["x_raw_mm"])
     assert not np.allclose(three["x_centre_mm"], three["x_raw_mm"])
+    # the track stage's table is never changed: merging again writes the same tracks
+    pd.testing.assert_frame_equal(store.read_table(keys.tracked, TRACKS), tracks)
+    pd.testing.assert_frame_equal(merge_centred_tracks(store, "e", fragments), merged)
