@@ -16,6 +16,9 @@ evaluate`` (centroid offset in % of d_eq, velocity error %, fitted acceleration 
 - ``registered_full`` / ``registered_drift``: the hull re-cut along its own corrected path
   (:func:`fragtrack.shape.centre.registered_centres`, ``ShapeConfig.centre_rounds``), then
   ``level="hull"`` / ``"silhouette"``; ``registered_drift`` is the pipeline's default;
+- ``frontier``: :func:`fragtrack.shape.frontier.frontier_centres` (``hull_centre:
+  frontier``): displacements from the epipolar tangencies of the silhouettes, no hull; the
+  silhouette's mean offset kept;
 - diagnostics, not available in a real run: ``true_shape`` (the true mesh in place of the hull)
   and ``hull_true_path`` (the hull cut along the true centre-of-mass path).
 
@@ -39,6 +42,7 @@ from fragtrack.io.store import ArtifactStore
 from fragtrack.motion import fit_acceleration, smooth_tracks
 from fragtrack.schema import DETECTIONS, POINTS, TRACKS, conform
 from fragtrack.shape.centre import centre_track, registered_centres
+from fragtrack.shape.frontier import frontier_centres
 from fragtrack.shape.hull import fragment_hull, two_view_hull
 from fragtrack.shape.reconstruct import fragment_inputs
 
@@ -71,6 +75,11 @@ def main() -> None:
     parser.add_argument("--store", required=True)
     parser.add_argument("--truth", required=True, help="the experiment folder")
     parser.add_argument("--two-view-step", type=int, default=10)
+    parser.add_argument(
+        "--fast",
+        action="store_true",
+        help="only the silhouette, frontier and true-shape variants (no hull re-cuts)",
+    )
     args = parser.parse_args()
     experiment = open_experiment(args.truth)
     truth = read_ground_truth(args.truth)
@@ -94,6 +103,7 @@ def main() -> None:
     extra: dict[int, dict[str, float]] = {}
     timings = []
     registration_s = []
+    frontier_s = []
     shape = ShapeConfig()
     for fragment_id, track_id in sorted(owner.items()):
         rows = tracks[tracks["track_id"] == track_id]
@@ -116,6 +126,14 @@ def main() -> None:
         true_mesh = trimesh.load(truth.mesh_path(fragment_id), force="mesh")
         true_mesh.vertices = true_mesh.vertices @ rotation.T
         true_shape = centre_track(rows, true_mesh, cam_a, cam_b, level="hull")
+        start = time.perf_counter()
+        frontier = frontier_centres(rows, inputs.contours_by_frame, inputs.positions_mm, cameras)
+        frontier_s.append((time.perf_counter() - start, len(inputs.contours_by_frame)))
+        variants.setdefault("true_shape", []).append(true_shape)
+        if frontier is not None:
+            variants.setdefault("frontier", []).append(frontier)
+        if args.fast:
+            continue
         drift = centre_track(rows, hull.mesh, cam_a, cam_b, level="silhouette")
         start = time.perf_counter()
         registered = {
@@ -149,7 +167,6 @@ def main() -> None:
             ("hull_drift", drift),
             ("registered_full", registered["hull"][0] if registered["hull"] else None),
             ("registered_drift", registered["silhouette"][0] if registered["silhouette"] else None),
-            ("true_shape", true_shape),
             ("hull_true_path", path),
         ):
             if table is not None:
@@ -186,7 +203,7 @@ def main() -> None:
     for fragment_id in sorted(owner):
         for name, by_fragment in scores.items():
             line = by_fragment.get(fragment_id)
-            if line is None or (name != "silhouette" and fragment_id not in scores["hull"]):
+            if line is None or (name != "silhouette" and fragment_id not in scores["true_shape"]):
                 continue
             print(
                 f"| {fragment_id} ({diameters[fragment_id]:.1f}) | {int(line['frames'])} | "
@@ -201,6 +218,8 @@ def main() -> None:
             )
     for seconds, frames in timings:
         print(f"centre_track: {seconds:.2f} s for {frames} measured frames")
+    for seconds, frames in frontier_s:
+        print(f"frontier_centres: {seconds:.2f} s for {frames} whole frames")
     for seconds in registration_s:
         print(f"registered_centres ({shape.centre_rounds} rounds): {seconds:.1f} s")
 
