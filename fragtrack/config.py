@@ -220,11 +220,15 @@ class ShapeConfig:
     band: Literal["linear", "exact"] = "linear"
     """The ±band volumes: first order in the offset (hull area × depth / f per pixel, one
     boolean) or from hulls of the offset contours (three booleans)."""
-    hull_centre: Literal["off", "drift", "full"] = "drift"
-    """With a hull, correct a fragment's triangulated silhouette centroids by the bias that the
-    hull predicts for them (:mod:`fragtrack.shape.centre`) and re-smooth its motion: ``drift``
-    removes the bias's change along the track (the mean offset stays the silhouette's),
-    ``full`` moves the centres to the hull's centroid, ``off`` keeps the silhouette centre."""
+    hull_centre: Literal["off", "drift", "full", "frontier"] = "drift"
+    """With a hull, correct a fragment's triangulated silhouette centroids and re-smooth its
+    motion: ``drift`` removes the change along the track of the bias that the hull predicts
+    for them (:mod:`fragtrack.shape.centre`; the mean offset stays the silhouette's), ``full``
+    moves the centres to the hull's centroid, ``frontier`` replaces the displacements by those
+    of the silhouettes' epipolar tangencies (:mod:`fragtrack.shape.frontier`, no hull needed;
+    the mean offset stays the silhouette's), ``off`` keeps the silhouette centre."""
+    frontier_references: int = 20
+    """``frontier``: frames of a track registered jointly; the others are placed against them."""
     centre_rounds: int = 4
     """Re-cuts of the hull along its own corrected path before the final correction (each
     removes part of the drift the first hull inherits from the silhouette track)."""

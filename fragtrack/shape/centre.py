@@ -49,6 +49,7 @@ from fragtrack.errors import GeometryError, InputError
 from fragtrack.motion import CENTRE, SOURCE_HULL, SOURCE_SILHOUETTE, smooth_tracks
 from fragtrack.records import Camera
 from fragtrack.schema import TRACKS, conform
+from fragtrack.shape.frontier import frontier_centres
 from fragtrack.shape.hull import fragment_hull
 from fragtrack.triangulation import triangulate_pixels
 
@@ -433,6 +434,10 @@ def registered_centres(
     ``p ← p + relaxation · (p' − p)``, and cuts the hull again; the misregistration shrinks
     by a roughly constant fraction per round (measured in ``benchmarks/RESULTS.md``).
 
+    With ``shape.hull_centre == "frontier"`` the centres come from
+    :func:`fragtrack.shape.frontier.frontier_centres` instead (no re-cuts; ``level`` is not
+    used), unless fewer than 3 frames can be registered.
+
     Parameters
     ----------
     rows : pandas.DataFrame
@@ -461,6 +466,10 @@ def registered_centres(
         raise InputError(f"is {relaxation}", field="shape.centre_relaxation", expected="> 0")
     if len(cameras) < 2:
         raise InputError(f"has {len(cameras)} cameras", field="cameras", expected="two")
+    if shape.hull_centre == "frontier" and shape.frontier_references < 3:
+        raise InputError(
+            f"is {shape.frontier_references}", field="shape.frontier_references", expected="≥ 3"
+        )
     cam_a, cam_b = list(cameras.values())[:2]
     positions = {int(f): np.asarray(p, dtype=np.float64) for f, p in positions_mm.items()}
     if mesh is None:
@@ -468,6 +477,12 @@ def registered_centres(
         if not hull.ok:
             return None
         mesh = hull.mesh
+    if shape.hull_centre == "frontier":  # displacements from the tangencies: no re-cuts
+        centred = frontier_centres(
+            rows, contours_by_frame, positions, cameras, references=shape.frontier_references
+        )
+        if centred is not None:
+            return smooth_tracks(centred, motion), mesh
     for _ in range(int(rounds)):
         centred = smooth_tracks(centre_track(rows, mesh, cam_a, cam_b, level="hull"), motion)
         smooth = centred[_SMOOTH].to_numpy(np.float64) - mesh.center_mass

@@ -27,6 +27,7 @@ of ``min_baseline_mm``.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -83,13 +84,21 @@ class _Views:
     directions: np.ndarray  # (V, M, 3) unit rays (rig frame)
 
 
-def _hull_rays(camera: Camera, contour: np.ndarray) -> np.ndarray:
-    """(H, 3) unit rig-frame rays through the convex hull of the undistorted contour."""
-    xy = pixels_to_normalized(camera, contour)
-    index = cv2.convexHull(xy.astype(np.float32), returnPoints=False).ravel()
-    rays = np.column_stack([xy[index], np.ones(len(index))])
-    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
-    return rays @ camera.rotation_cam_from_rig
+def _hull_rays(camera: Camera, contours: list[np.ndarray]) -> list[np.ndarray]:
+    """Per contour, the (H, 3) unit rig-frame rays through the convex hull of its undistorted
+    points (undistorted all at once: the iteration is per point)."""
+    if not contours:
+        return []
+    xy_all = pixels_to_normalized(camera, np.concatenate(contours))
+    bounds = np.cumsum([0] + [len(c) for c in contours])
+    out = []
+    for lo, hi in itertools.pairwise(bounds):
+        xy = xy_all[lo:hi]
+        index = cv2.convexHull(xy.astype(np.float32), returnPoints=False).ravel()
+        rays = np.column_stack([xy[index], np.ones(len(index))])
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        out.append(rays @ camera.rotation_cam_from_rig)
+    return out
 
 
 def _prepare(
@@ -102,19 +111,23 @@ def _prepare(
         for f, views in contours_by_frame.items()
         if all(cid in views and len(views[cid]) >= 3 for cid in ids)
     )
-    rays, slots, cams = [], [], []
-    for slot, frame in enumerate(frames):
-        for k, cid in enumerate(ids):
-            rays.append(_hull_rays(cameras[cid], np.asarray(contours_by_frame[frame][cid], float)))
-            slots.append(slot)
-            cams.append(k)
+    per_camera = [
+        _hull_rays(
+            cameras[cid], [np.asarray(contours_by_frame[f][cid], np.float64) for f in frames]
+        )
+        for cid in ids
+    ]
+    # view 2s + k: frame slot s, camera k
+    rays = [per_camera[k][s] for s in range(len(frames)) for k in range(len(ids))]
+    slots = np.repeat(np.arange(len(frames)), len(ids))
+    cams = np.tile(np.arange(len(ids)), len(frames))
     width = max((len(r) for r in rays), default=1)
     padded = np.empty((len(rays), width, 3))
     for v, r in enumerate(rays):
         padded[v, : len(r)] = r
         padded[v, len(r) :] = r[0]  # a repeated ray changes neither limit
     return np.asarray(frames, dtype=np.int64), _Views(
-        np.asarray(slots, dtype=np.int64), np.asarray(cams, dtype=np.int64), padded
+        slots.astype(np.int64), cams.astype(np.int64), padded
     )
 
 
@@ -123,9 +136,8 @@ def _limits(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(P, 2) smallest and largest ``θ`` of each pair's rays about the baseline, and the
     (P, 2) indices of the rays that reach them."""
-    a = np.einsum("pmk,pk->pm", directions, e1)
-    s = np.einsum("pmk,pk->pm", directions, e2)
-    slope = s / a
+    projected = np.matmul(directions, np.stack([e1, e2], axis=2))  # (P, M, 2)
+    slope = projected[:, :, 1] / projected[:, :, 0]
     index = np.column_stack([slope.argmin(axis=1), slope.argmax(axis=1)])
     return np.arctan(np.take_along_axis(slope, index, axis=1)), index
 
@@ -351,12 +363,7 @@ def register_frontier(
         for _ in range(int(iterations)):
             b = fixed - (centres[views.camera[p1]] - positions[slot])
             r, jb = _with_derivatives(dp1, dp2, b, towards, distance)  # ∂r/∂X_j = ∂r/∂b
-            w = np.empty_like(r)
-            scales = np.zeros(n)
-            for s in others:  # robust scale per frame is cheap: residual counts are small
-                pick = slot == s
-                if np.any(pick):
-                    w[pick], scales[s] = _huber_weights(r[pick])
+            w, scale = _huber_weights(r)  # one scale: every pair has the contour's noise
             jtj = np.einsum("pq,pqa,pqb->pab", w, jb, jb)
             jtr = np.einsum("pq,pqa,pq->pa", w, jb, r)
             normal = np.zeros((n, 3, 3))
@@ -371,7 +378,7 @@ def register_frontier(
             if np.max(np.abs(step)) < 1e-5:
                 break
         if len(solvable):
-            covariance = np.linalg.inv(normal[solvable]) * (scales[solvable] ** 2)[:, None, None]
+            covariance = np.linalg.inv(normal[solvable]) * scale**2
             std[solvable] = np.sqrt(np.clip(np.diagonal(covariance, axis1=1, axis2=2), 0, None))
         pairs = pairs + np.bincount(slot, minlength=n) * ~is_reference
         total = np.bincount(slot, r[:, 0] ** 2 + r[:, 1] ** 2, minlength=n)

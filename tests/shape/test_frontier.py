@@ -16,9 +16,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from fragtrack.config import MotionConfig, ShapeConfig
 from fragtrack.errors import InputError
 from fragtrack.motion import CENTRE, fit_acceleration
 from fragtrack.schema import TRACKS, from_records
+from fragtrack.shape.centre import registered_centres
 from fragtrack.shape.frontier import frontier_centres, register_frontier
 from fragtrack.shape.silhouette import coverage_map
 from fragtrack.synth.shapes import rock
@@ -118,6 +120,42 @@ def test_frontier_centres_keep_the_mean_and_fill_frames_without_contours(scene):
     assert _drift(centres, true) < 0.12  # interpolated frames carry the raw noise (0.05 mm)
     whole = np.array(sorted(some))
     assert _drift(centres[whole], true[whole]) < 0.06
+
+
+def test_the_pipeline_wrapper_uses_the_frontier_when_configured(scene):
+    cameras, shape, t, true, contours = scene
+    raw = true + np.array([0.4, -0.2, 0.3])
+    rows = _rows(t, raw)
+    config = ShapeConfig(hull_centre="frontier", frontier_references=8)
+    result = registered_centres(
+        rows,
+        contours,
+        dict(enumerate(raw)),
+        cameras,
+        shape=config,
+        motion=MotionConfig(window_frames=9),
+        rounds=0,
+        relaxation=1.0,
+        mesh=shape.mesh,
+    )
+    assert result is not None and result[1] is shape.mesh
+    expected = frontier_centres(rows, contours, dict(enumerate(raw)), cameras, references=8)
+    np.testing.assert_allclose(
+        result[0].sort_values("frame")[CENTRE].to_numpy(np.float64),
+        expected.sort_values("frame")[CENTRE].to_numpy(np.float64),
+    )
+    with pytest.raises(InputError, match="frontier_references"):
+        registered_centres(
+            rows,
+            contours,
+            dict(enumerate(raw)),
+            cameras,
+            shape=ShapeConfig(hull_centre="frontier", frontier_references=2),
+            motion=MotionConfig(),
+            rounds=0,
+            relaxation=1.0,
+            mesh=shape.mesh,
+        )
 
 
 def test_bad_arguments_are_refused(scene):
