@@ -9,16 +9,17 @@ evaluate`` (centroid offset in % of d_eq, velocity error %, fitted acceleration 
 - ``constant``: those shifted by the hull centroid's mean offset from them;
 - ``hull``: :func:`fragtrack.shape.centre.centre_track` with ``level="hull"`` (the
   pipeline's ``hull_centre: full``): the hull's centroid;
-- ``hull_drift``: the same with ``level="silhouette"`` (``hull_centre: drift``, the
-  default): the bias's change removed, the silhouette's mean offset kept;
+- ``hull_drift``: the same with ``level="silhouette"`` (``hull_centre: drift``): the bias's
+  change removed, the silhouette's mean offset kept;
 - ``two_view``: the centroid of each frame's own two-view hull (every ``--two-view-step``-th
   measured frame with contours; no velocity figure);
 - ``registered_full`` / ``registered_drift``: the hull re-cut along its own corrected path
   (:func:`fragtrack.shape.centre.registered_centres`, ``ShapeConfig.centre_rounds``), then
-  ``level="hull"`` / ``"silhouette"``; ``registered_drift`` is the pipeline's default;
+  ``level="hull"`` / ``"silhouette"``; ``registered_drift`` is ``hull_centre: drift``;
 - ``frontier``: :func:`fragtrack.shape.frontier.frontier_centres` (``hull_centre:
-  frontier``): displacements from the epipolar tangencies of the silhouettes, no hull; the
-  silhouette's mean offset kept;
+  frontier``, the pipeline's default): displacements from the epipolar tangencies of the
+  silhouettes, no hull; the silhouette's mean offset kept (``--fast``: only this, the
+  silhouette and ``true_shape``);
 - diagnostics, not available in a real run: ``true_shape`` (the true mesh in place of the hull)
   and ``hull_true_path`` (the hull cut along the true centre-of-mass path).
 
@@ -104,7 +105,7 @@ def main() -> None:
     timings = []
     registration_s = []
     frontier_s = []
-    shape = ShapeConfig()
+    shape = ShapeConfig(hull_centre="drift")  # the hull variants; frontier is its own
     for fragment_id, track_id in sorted(owner.items()):
         rows = tracks[tracks["track_id"] == track_id]
         inputs = fragment_inputs(track_id, tracks, detections, points, tuple(cameras))

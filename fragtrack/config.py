@@ -220,7 +220,7 @@ class ShapeConfig:
     band: Literal["linear", "exact"] = "linear"
     """The ±band volumes: first order in the offset (hull area × depth / f per pixel, one
     boolean) or from hulls of the offset contours (three booleans)."""
-    hull_centre: Literal["off", "drift", "full", "frontier"] = "drift"
+    hull_centre: Literal["off", "drift", "full", "frontier"] = "frontier"
     """With a hull, correct a fragment's triangulated silhouette centroids and re-smooth its
     motion: ``drift`` removes the change along the track of the bias that the hull predicts
     for them (:mod:`fragtrack.shape.centre`; the mean offset stays the silhouette's), ``full``

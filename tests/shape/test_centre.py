@@ -191,7 +191,7 @@ def test_recutting_the_hull_along_its_corrected_path_reduces_the_drift(scene):
 
     def drift(rounds):
         out, _ = registered_centres(
-            rows, contours, positions, cams, shape=ShapeConfig(), motion=motion,
+            rows, contours, positions, cams, shape=ShapeConfig(hull_centre="drift"), motion=motion,
             rounds=rounds, relaxation=2.0, level="hull",
         )  # fmt: skip
         return np.ptp(out[["x_centre_mm", "y_centre_mm", "z_centre_mm"]].to_numpy() - true, 0)
