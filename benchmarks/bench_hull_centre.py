@@ -77,6 +77,12 @@ def main() -> None:
     parser.add_argument("--truth", required=True, help="the experiment folder")
     parser.add_argument("--two-view-step", type=int, default=10)
     parser.add_argument(
+        "--references",
+        type=int,
+        default=ShapeConfig().frontier_references,
+        help="frontier: frames registered jointly",
+    )
+    parser.add_argument(
         "--fast",
         action="store_true",
         help="only the silhouette, frontier and true-shape variants (no hull re-cuts)",
@@ -128,7 +134,13 @@ def main() -> None:
         true_mesh.vertices = true_mesh.vertices @ rotation.T
         true_shape = centre_track(rows, true_mesh, cam_a, cam_b, level="hull")
         start = time.perf_counter()
-        frontier = frontier_centres(rows, inputs.contours_by_frame, inputs.positions_mm, cameras)
+        frontier = frontier_centres(
+            rows,
+            inputs.contours_by_frame,
+            inputs.positions_mm,
+            cameras,
+            references=args.references,
+        )
         frontier_s.append((time.perf_counter() - start, len(inputs.contours_by_frame)))
         variants.setdefault("true_shape", []).append(true_shape)
         if frontier is not None:
