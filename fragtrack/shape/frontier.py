@@ -43,6 +43,7 @@ from fragtrack.schema import TRACKS, conform
 
 _RAW = ["x_raw_mm", "y_raw_mm", "z_raw_mm"]
 DEFAULT_REFERENCES = 20
+DEFAULT_SMOOTHING = 2
 _STEP_MM = 1e-3
 _HUBER = 2.5
 
@@ -84,11 +85,18 @@ class _Views:
     directions: np.ndarray  # (V, M, 3) unit rays (rig frame)
 
 
-def _hull_rays(camera: Camera, contours: list[np.ndarray]) -> list[np.ndarray]:
+def _hull_rays(camera: Camera, contours: list[np.ndarray], passes: int) -> list[np.ndarray]:
     """Per contour, the (H, 3) unit rig-frame rays through the convex hull of its undistorted
-    points (undistorted all at once: the iteration is per point)."""
+    points (undistorted all at once: the iteration is per point), after ``passes`` of a
+    (1, 2, 1) / 4 filter along the closed contour."""
     if not contours:
         return []
+    smoothed = []
+    for c in contours:
+        for _ in range(passes):
+            c = (np.roll(c, 1, axis=0) + 2 * c + np.roll(c, -1, axis=0)) / 4
+        smoothed.append(c)
+    contours = smoothed
     xy_all = pixels_to_normalized(camera, np.concatenate(contours))
     bounds = np.cumsum([0] + [len(c) for c in contours])
     out = []
@@ -104,6 +112,7 @@ def _hull_rays(camera: Camera, contours: list[np.ndarray]) -> list[np.ndarray]:
 def _prepare(
     contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
     cameras: Mapping[str, Camera],
+    passes: int = 0,
 ) -> tuple[np.ndarray, _Views]:
     ids = list(cameras)
     frames = sorted(
@@ -113,7 +122,9 @@ def _prepare(
     )
     per_camera = [
         _hull_rays(
-            cameras[cid], [np.asarray(contours_by_frame[f][cid], np.float64) for f in frames]
+            cameras[cid],
+            [np.asarray(contours_by_frame[f][cid], np.float64) for f in frames],
+            passes,
         )
         for cid in ids
     ]
@@ -232,6 +243,7 @@ def register_frontier(
     max_half_angle_deg: float = 60.0,
     max_span_deg: float = 30.0,
     min_baseline_mm: float = 2.0,
+    smoothing: int = DEFAULT_SMOOTHING,
 ) -> FrontierResult:
     """Register the whole frames of one track by their epipolar tangencies (module docstring).
 
@@ -253,6 +265,12 @@ def register_frontier(
         Gauss–Newton rounds of each stage.
     max_half_angle_deg, max_span_deg, min_baseline_mm : float
         Conditioning of a pair (module docstring).
+    smoothing : int
+        Passes of a (1, 2, 1) / 4 filter along each contour before its convex hull. The limits
+        are extremes over the contour's points, so vertex noise pushes them outwards, more
+        where the outline is flat; 2 passes (σ ≈ 1 vertex ≈ 1 px) cut that noise ~2× and
+        shrink an outline of curvature radius R px by ~1 / (2R) px (g medians on `clean`
+        seeds 0–2: 0.83 / 0.92 / 0.37 % without, 0.52 / 0.39 / 0.37 % with; RESULTS.md).
 
     Returns
     -------
@@ -268,9 +286,11 @@ def register_frontier(
     for name, value in (("max_half_angle_deg", max_half_angle_deg), ("max_span_deg", max_span_deg)):
         if not 0 < value < 90:
             raise InputError(f"is {value}", field=name, expected="in (0, 90) degrees")
+    if int(smoothing) != smoothing or smoothing < 0:
+        raise InputError(f"is {smoothing}", field="smoothing", expected="an integer ≥ 0")
     if not min_baseline_mm >= 0:
         raise InputError(f"is {min_baseline_mm}", field="min_baseline_mm", expected="≥ 0 mm")
-    frames, views = _prepare(contours_by_frame, cameras)
+    frames, views = _prepare(contours_by_frame, cameras, int(smoothing))
     empty = FrontierResult(
         np.zeros(0, np.int64),
         np.zeros((0, 3)),
