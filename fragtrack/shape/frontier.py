@@ -22,7 +22,8 @@ all frames at once. Derivatives are taken with respect to ``b`` by finite differ
 evaluations of every pair per iteration). A pair is used when the object is well off the
 baseline: every ray within ``max_half_angle`` of the plane through the baseline and the object,
 and both silhouettes narrower than ``max_span`` about it; same-camera pairs also need a baseline
-of ``min_baseline_mm``.
+of ``min_baseline_mm``. Each contour is first smoothed along itself (``smoothing``): a limit is
+an extreme over noisy points, which the noise pushes outwards.
 """
 
 from __future__ import annotations
