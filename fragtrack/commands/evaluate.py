@@ -203,12 +203,12 @@ def _print_table(result: dict[str, Any]) -> None:
         f"{'RMSE mm':>8} {'jitter mm':>9} {'offset %':>8} {'v err %':>7} {'g err %':>7}"
     )
     print(header)
+
+    def f(value: Any, digits: int = 3) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
     for name, block in rows:
         d, t = block["detection"], block["tracking"]
-
-        def f(value: Any, digits: int = 3) -> str:
-            return "-" if value is None else f"{value:.{digits}f}"
-
         print(
             f"{name:<12} {f(d['precision']):>6} {f(d['recall']):>6} {f(t['mota']):>6} "
             f"{f(t['idf1']):>6} {t['id_switches']:>4} {f(t['position_rmse_mm']):>8} "
@@ -218,11 +218,12 @@ def _print_table(result: dict[str, Any]) -> None:
     shape = result["overall"].get("shape")
     if shape:
         print(
-            f"shape: {shape['fragments']} fragments, bound coverage {shape['bound_coverage']}, "
-            f"bound error {shape['bound_median_error_pct']} %, estimate |error| "
-            f"{shape['estimate_median_abs_error_pct']} %, interval coverage "
-            f"{shape['interval_coverage']}, IoU {shape['median_iou']}, "
-            f"Chamfer {shape['median_chamfer_mm']} mm"
+            f"shape: {shape['fragments']} fragments, bound coverage "
+            f"{f(shape['bound_coverage'], 3)}, bound error "
+            f"{f(shape['bound_median_error_pct'], 1)} %, estimate |error| "
+            f"{f(shape['estimate_median_abs_error_pct'], 1)} %, interval coverage "
+            f"{f(shape['interval_coverage'], 3)}, IoU {f(shape['median_iou'], 3)}, "
+            f"Chamfer {f(shape['median_chamfer_mm'], 2)} mm"
         )
     for name, block in result["experiments"].items():
         if "error" in block:
