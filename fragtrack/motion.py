@@ -27,6 +27,7 @@ _RAW = ["x_raw_mm", "y_raw_mm", "z_raw_mm"]
 CENTRE = ["x_centre_mm", "y_centre_mm", "z_centre_mm"]
 SOURCE_SILHOUETTE = "silhouette"
 SOURCE_HULL = "hull"
+SOURCE_FRONTIER = "frontier"
 _SMOOTH_POSITION = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
 _SMOOTH_VELOCITY = ["vx_smooth_mm_s", "vy_smooth_mm_s", "vz_smooth_mm_s"]
 _SMOOTH_ACCELERATION = ["ax_smooth_mm_s2", "ay_smooth_mm_s2", "az_smooth_mm_s2"]
@@ -118,10 +119,11 @@ def smooth_tracks(tracks: pd.DataFrame, config: MotionConfig) -> pd.DataFrame:
         raise InputError(f"is {config.polyorder}", field="motion.polyorder", expected="≥ 1")
     out = conform(tracks, TRACKS).sort_values(["track_id", "frame"], kind="stable")
     out = out.reset_index(drop=True)
-    hull = out["centre_source"].to_numpy() == SOURCE_HULL
-    hull &= np.all(np.isfinite(out[CENTRE].to_numpy(np.float64)), axis=1)
-    out.loc[~hull, CENTRE] = out.loc[~hull, _RAW].to_numpy(np.float64)
-    out["centre_source"] = np.where(hull, SOURCE_HULL, SOURCE_SILHOUETTE)
+    source = out["centre_source"].to_numpy().astype(object)
+    corrected = np.isin(source, (SOURCE_HULL, SOURCE_FRONTIER))
+    corrected &= np.all(np.isfinite(out[CENTRE].to_numpy(np.float64)), axis=1)
+    out.loc[~corrected, CENTRE] = out.loc[~corrected, _RAW].to_numpy(np.float64)
+    out["centre_source"] = np.where(corrected, source, SOURCE_SILHOUETTE)
     for _, index in out.groupby("track_id").indices.items():
         rows = out.iloc[index]
         measured = rows["status"].to_numpy() == "measured"

@@ -254,7 +254,11 @@ TRACKS = TableSchema(
         ),
         ("y_centre_mm", "float64", ""),
         ("z_centre_mm", "float64", ""),
-        ("centre_source", "string", "silhouette (x_centre = x_raw) | hull (bias removed)"),
+        (
+            "centre_source",
+            "string",
+            "silhouette (x_centre = x_raw) | hull (bias removed) | frontier (registered)",
+        ),
         ("x_mm", "float64", "Kalman-filtered position (causal), rig frame"),
         ("y_mm", "float64", ""),
         ("z_mm", "float64", ""),

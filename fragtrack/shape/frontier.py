@@ -38,7 +38,7 @@ import pandas as pd
 
 from fragtrack.camera import pixels_to_normalized
 from fragtrack.errors import InputError
-from fragtrack.motion import CENTRE, SOURCE_HULL, SOURCE_SILHOUETTE
+from fragtrack.motion import CENTRE, SOURCE_FRONTIER, SOURCE_SILHOUETTE
 from fragtrack.records import Camera
 from fragtrack.schema import TRACKS, conform
 
@@ -438,7 +438,7 @@ def frontier_centres(
     Returns
     -------
     pandas.DataFrame or None
-        The rows (TRACKS) with ``x_centre_mm…`` and ``centre_source`` ``hull`` on measured
+        The rows (TRACKS) with ``x_centre_mm…`` and ``centre_source`` ``frontier`` on measured
         rows, not re-smoothed; None when fewer than 3 frames could be registered.
     """
     out = conform(rows, TRACKS)
@@ -471,5 +471,5 @@ def frontier_centres(
     out["centre_source"] = SOURCE_SILHOUETTE
     where = np.flatnonzero(measured)
     out.loc[where, CENTRE] = centres[where]
-    out.loc[where, "centre_source"] = SOURCE_HULL
+    out.loc[where, "centre_source"] = SOURCE_FRONTIER
     return out

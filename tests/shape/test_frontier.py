@@ -114,7 +114,7 @@ def test_frontier_centres_keep_the_mean_and_fill_frames_without_contours(scene):
     some = {f: v for f, v in contours.items() if f % 5 != 2}  # frames 2, 7, ... not whole
     rows = _rows(t, raw)
     out = frontier_centres(rows, some, dict(enumerate(raw)), cameras, references=8)
-    assert out is not None and set(out["centre_source"]) == {"hull"}
+    assert out is not None and set(out["centre_source"]) == {"frontier"}
     centres = out.sort_values("frame")[CENTRE].to_numpy(np.float64)
     np.testing.assert_allclose(centres.mean(axis=0), raw.mean(axis=0), atol=1e-9)
     assert _drift(centres, true) < 0.12  # interpolated frames carry the raw noise (0.05 mm)
