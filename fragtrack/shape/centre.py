@@ -436,7 +436,9 @@ def registered_centres(
 
     With ``shape.hull_centre == "frontier"`` the centres come from
     :func:`fragtrack.shape.frontier.frontier_centres` instead (no re-cuts; ``level`` is not
-    used), unless fewer than 3 frames can be registered.
+    used); a registration it rejects (too few frames, or a correction that changes by more
+    than a tenth of the hull's equivalent diameter along the track) leaves the track on its
+    silhouette centres.
 
     Parameters
     ----------
@@ -478,11 +480,18 @@ def registered_centres(
             return None
         mesh = hull.mesh
     if shape.hull_centre == "frontier":  # displacements from the tangencies: no re-cuts
+        size_mm = (6.0 * abs(float(mesh.volume)) / np.pi) ** (1.0 / 3.0)
         centred = frontier_centres(
-            rows, contours_by_frame, positions, cameras, references=shape.frontier_references
+            rows,
+            contours_by_frame,
+            positions,
+            cameras,
+            references=shape.frontier_references,
+            max_correction_mm=0.1 * size_mm,
         )
-        if centred is not None:
-            return smooth_tracks(centred, motion), mesh
+        if centred is None:  # rejected: the silhouette centres, not a guess
+            centred = conform(rows, TRACKS).assign(centre_source=SOURCE_SILHOUETTE)
+        return smooth_tracks(centred, motion), mesh
     for _ in range(int(rounds)):
         centred = smooth_tracks(centre_track(rows, mesh, cam_a, cam_b, level="hull"), motion)
         smooth = centred[_SMOOTH].to_numpy(np.float64) - mesh.center_mass

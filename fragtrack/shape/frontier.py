@@ -417,6 +417,8 @@ def frontier_centres(
     cameras: Mapping[str, Camera],
     *,
     references: int = DEFAULT_REFERENCES,
+    min_frames: int = 10,
+    max_correction_mm: float = np.inf,
 ) -> pd.DataFrame | None:
     """One track's rows with frontier-registered centres on its measured rows.
 
@@ -434,13 +436,26 @@ def frontier_centres(
         As for :func:`register_frontier`.
     references : int
         As for :func:`register_frontier`.
+    min_frames : int
+        Fewest registered measured frames to trust the registration (a short track's few
+        frames leave the joint fit poorly conditioned).
+    max_correction_mm : float
+        Largest plausible change of the correction (registered − raw) along the track: the
+        silhouette centroid's offset from the centre of mass is a fraction of the fragment's
+        size, and so is its change. A registration that moves any frame further from the
+        correction's mean is rejected as diverged.
 
     Returns
     -------
     pandas.DataFrame or None
         The rows (TRACKS) with ``x_centre_mm…`` and ``centre_source`` ``frontier`` on measured
-        rows, not re-smoothed; None when fewer than 3 frames could be registered.
+        rows, not re-smoothed; None when fewer than ``min_frames`` frames could be registered
+        or the correction is implausible.
     """
+    if int(min_frames) != min_frames or min_frames < 3:
+        raise InputError(f"is {min_frames}", field="min_frames", expected="an integer ≥ 3")
+    if not max_correction_mm > 0:
+        raise InputError(f"is {max_correction_mm}", field="max_correction_mm", expected="> 0")
     out = conform(rows, TRACKS)
     if out["track_id"].nunique() > 1:
         raise InputError("holds several tracks", field="rows", expected="the rows of one track")
@@ -458,9 +473,12 @@ def frontier_centres(
     index = index[index >= 0]
     index_ok = measured[index]
     index, registered = index[index_ok], registered[index_ok]
-    if len(index) < 3:
+    if len(index) < min_frames:
         return None
     correction = registered - raw[index]
+    spread = np.linalg.norm(correction - correction.mean(axis=0), axis=1)
+    if not np.all(np.isfinite(spread)) or spread.max() > max_correction_mm:
+        return None
     order = np.argsort(t[index])
     centres = raw.copy()
     for axis in range(3):

@@ -122,6 +122,21 @@ def test_frontier_centres_keep_the_mean_and_fill_frames_without_contours(scene):
     assert _drift(centres[whole], true[whole]) < 0.06
 
 
+def test_a_registration_that_is_too_short_or_moves_too_far_is_rejected(scene):
+    cameras, _, t, true, contours = scene
+    raw = true + 0.05 * np.sin(np.arange(len(t)))[:, None]
+    rows = _rows(t, raw)
+    positions = dict(enumerate(raw))
+    few = {f: contours[f] for f in sorted(contours)[:4]}
+    assert frontier_centres(rows, few, positions, cameras, references=4, min_frames=5) is None
+    # the true correction here changes by ~0.05-0.1 mm (raw noise + drift): a 0.01 mm bound
+    # rejects it, a 1 mm bound (a tenth of a 10 mm fragment) keeps it
+    tight = frontier_centres(rows, contours, positions, cameras, max_correction_mm=0.01)
+    assert tight is None
+    loose = frontier_centres(rows, contours, positions, cameras, max_correction_mm=1.0)
+    assert loose is not None and set(loose["centre_source"]) == {"frontier"}
+
+
 def test_the_pipeline_wrapper_uses_the_frontier_when_configured(scene):
     cameras, shape, t, true, contours = scene
     raw = true + np.array([0.4, -0.2, 0.3])
