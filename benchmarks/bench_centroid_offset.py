@@ -5,7 +5,10 @@ benchmark renders single-fragment synthetic experiments (:mod:`fragtrack.synth`,
 scenario, 1024², sensor noise), segments both views by background subtraction, triangulates
 the two detection centroids and compares the point with the fragment's true centre of mass
 (the pose translation). The same is done with the renderer's true instance masks (pixel-centre
-centroids), which separates the geometric offset from segmentation error.
+centroids), which separates the geometric offset from segmentation error. The alternative centre,
+the volume centroid of the two-view visual hull of the detections' contours
+(:func:`fragtrack.shape.hull.two_view_hull`), is measured in the same views, one frame at a time
+and over the frames of the fragment together (its true path, so registration plays no part).
 
 Run: ``.venv/bin/python -m benchmarks.bench_centroid_offset [--experiments N]``.
 """
@@ -18,8 +21,10 @@ import time
 import numpy as np
 import pandas as pd
 
-from fragtrack.config import SegmentationConfig, SynthConfig
+from fragtrack.config import SegmentationConfig, ShapeConfig, SynthConfig
 from fragtrack.segmentation import build_background, segment_frames
+from fragtrack.segmentation.contours import contour_from_flat
+from fragtrack.shape.hull import fragment_hull, two_view_hull
 from fragtrack.synth.experiment import plan_experiment, render_background, render_frame
 from fragtrack.triangulation import triangulate_pixels
 
@@ -58,20 +63,34 @@ def measure(seed: int) -> list[dict[str, object]]:
             per_frame[frame] = (
                 np.array([best.u_px, best.v_px]),
                 np.array([truth[0]["u_px"], truth[0]["v_px"]]),
+                contour_from_flat(best.contour_uv_px),
             )
         centroids[camera.camera_id] = per_frame
+    cameras = {cam_a.camera_id: cam_a, cam_b.camera_id: cam_b}
+    both = [
+        f for f in _FRAMES if f in centroids[cam_a.camera_id] and f in centroids[cam_b.camera_id]
+    ]
+    contours = {f: {cid: centroids[cid][f][2] for cid in cameras} for f in both}
+    path = {f: plan.poses(f)[0][:3, 3] for f in both}
+    joint = fragment_hull(contours, cameras, path, ShapeConfig(max_frames=len(_FRAMES)))
+    diameter = fragment.shape.equivalent_diameter_mm
+    joint_pct = (
+        float(100 * np.linalg.norm(joint.mesh.center_mass) / diameter) if joint.ok else np.nan
+    )
     rows = []
-    for frame in _FRAMES:
-        if frame not in centroids[cam_a.camera_id] or frame not in centroids[cam_b.camera_id]:
-            continue
-        (det_a, mask_a), (det_b, mask_b) = (
+    for frame in both:
+        (det_a, mask_a, _), (det_b, mask_b, _) = (
             centroids[cam_a.camera_id][frame],
             centroids[cam_b.camera_id][frame],
         )
-        com = plan.poses(frame)[0][:3, 3]
+        com = path[frame]
         measured = triangulate_pixels(cam_a, det_a, cam_b, det_b)["points"][0]
         from_masks = triangulate_pixels(cam_a, mask_a, cam_b, mask_b)["points"][0]
-        diameter = fragment.shape.equivalent_diameter_mm
+        hull = two_view_hull(contours[frame], cameras, com)
+        # The hull's origin is the point it was placed at (here the true centre).
+        hull_pct = (
+            float(100 * np.linalg.norm(hull.mesh.center_mass) / diameter) if hull.ok else np.nan
+        )
         rows.append(
             {
                 "seed": seed,
@@ -85,6 +104,8 @@ def measure(seed: int) -> list[dict[str, object]]:
                 "offset_x_mm": float(measured[0] - com[0]),
                 "offset_y_mm": float(measured[1] - com[1]),
                 "offset_z_mm": float(measured[2] - com[2]),
+                "hull_offset_pct": hull_pct,
+                "joint_hull_offset_pct": joint_pct,
             }
         )
     return rows
@@ -110,12 +131,15 @@ def main(argv: list[str] | None = None) -> int:
             f"{group.offset_pct.median():.2f} % of diameter "
             f"(p90 {group.offset_pct.quantile(0.9):.2f})"
             f"  true-mask offset median {group.mask_offset_mm.median():.3f} mm  "
-            f"segmentation part median {group.segmentation_mm.median():.3f} mm"
+            f"segmentation part median {group.segmentation_mm.median():.3f} mm  "
+            f"hull centroid {group.hull_offset_pct.median():.2f} % "
+            f"(p90 {group.hull_offset_pct.quantile(0.9):.2f}), over {len(_FRAMES)} frames "
+            f"{group.joint_hull_offset_pct.median():.2f} %"
         )
     spread = table.groupby("seed")[["offset_x_mm", "offset_y_mm", "offset_z_mm"]].std()
     print(
         f"offset change between frames of one fragment (std per axis, median): "
-        f"{float(np.median(spread.to_numpy())):.3f} mm"
+        f"{float(np.nanmedian(spread.to_numpy())):.3f} mm"
     )
     return 0
 
