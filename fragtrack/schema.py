@@ -277,6 +277,7 @@ TRACKS = TableSchema(
         ("ay_smooth_mm_s2", "float64", ""),
         ("az_smooth_mm_s2", "float64", ""),
     ),
+    version=2,  # 2: the centre columns (x/y/z_centre_mm, centre_source) came in
 )
 
 FRAGMENTS = TableSchema(

@@ -1,12 +1,14 @@
 from __future__ import annotations
 
+import dataclasses
+
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
 from fragtrack.errors import SchemaError
 from fragtrack.io.tables import read_table, write_table
-from fragtrack.schema import GT_FRAGMENTS, conform, empty
+from fragtrack.schema import GT_FRAGMENTS, TRACKS, conform, empty
 
 
 def _fragments() -> pd.DataFrame:
@@ -56,3 +58,11 @@ def test_unreadable_parquet(tmp_path):
     path.write_bytes(b"not parquet")
     with pytest.raises(SchemaError, match=r"broken\.parquet"):
         read_table(path, GT_FRAGMENTS)
+
+
+def test_a_file_of_an_older_table_version_is_refused_by_name(tmp_path):
+    old_tracks = dataclasses.replace(TRACKS, version=TRACKS.version - 1)
+    path = write_table(tmp_path / "tracks.parquet", empty(TRACKS), old_tracks)
+    with pytest.raises(SchemaError, match="schema version 1") as info:
+        read_table(path, TRACKS)
+    assert "tracks.parquet" in str(info.value) and "schema_version" in str(info.value)
