@@ -297,5 +297,13 @@ def experiment_report(
         "Volumes: the two-view hull is an upper bound; the estimate corrects it with the shape "
         "prior and its 90 % interval. Mesh files are GLB in metres.",
         "",
+        "Positions: a fragment's centre is its triangulated silhouette centroids, their "
+        "displacements registered by the silhouettes' epipolar tangencies (`centre_source` in "
+        "tracks.parquet). Two silhouettes do not fix where the volume lies in depth, so a "
+        "fragment that does not rotate carries a constant offset from its centre of mass: "
+        "3.7 % of its equivalent diameter in the median, 6.3 % at the 90th percentile, on "
+        "synthetic fragments (benchmarks/RESULTS.md). Velocities and accelerations do not "
+        "carry it.",
+        "",
     ]
     return "\n".join(lines)
