@@ -141,6 +141,24 @@ def main(argv: list[str] | None = None) -> int:
         f"offset change between frames of one fragment (std per axis, median): "
         f"{float(np.nanmedian(spread.to_numpy())):.3f} mm"
     )
+    # Per fragment, paired: the track's mean silhouette offset against the joint hull's.
+    per_fragment = table.groupby("seed").agg(
+        diameter_mm=("diameter_mm", "first"),
+        x=("offset_x_mm", "mean"),
+        y=("offset_y_mm", "mean"),
+        z=("offset_z_mm", "mean"),
+        hull=("joint_hull_offset_pct", "first"),
+    )
+    silhouette = 100 * np.linalg.norm(per_fragment[["x", "y", "z"]], axis=1)
+    silhouette /= per_fragment.diameter_mm.to_numpy()
+    hull = per_fragment.hull.to_numpy()
+    both = np.isfinite(hull)
+    print(
+        f"per fragment ({int(both.sum())}): mean silhouette offset median "
+        f"{np.median(silhouette[both]):.2f} %, joint hull {np.median(hull[both]):.2f} %; the hull "
+        f"is closer for {int(np.sum(hull[both] < silhouette[both]))}, paired difference "
+        f"(hull − silhouette) median {np.median(hull[both] - silhouette[both]):+.2f} points"
+    )
     return 0
 
 
