@@ -111,16 +111,23 @@ def test_fragments_are_tracked_near_their_centre_of_mass(archive, tmp_path):
     assert len(back) == len(result.tracks)
 
 
-def test_an_unreadable_frame_is_skipped_and_reported(archive, tmp_path):
+@pytest.mark.parametrize("damage", ["unreadable", "missing"])
+def test_a_bad_or_missing_frame_is_skipped_and_reported(archive, tmp_path, damage):
     import shutil
 
     copy = tmp_path / "exp"
     shutil.copytree(archive, copy)
     frame_file = copy / "cameras" / "cam1" / "frames" / f"frame_{BAD_FRAME:06d}.png"
-    frame_file.write_bytes(b"not a png")
+    if damage == "unreadable":
+        frame_file.write_bytes(b"not a png")
+    else:  # dropped by the camera: the folder has a gap
+        frame_file.unlink()
     experiment = open_experiment(copy)
     result = track_experiment(experiment, PipelineConfig())
-    assert any(f"frame {BAD_FRAME}" in line and "cam1" in line for line in result.problems)
+    why = "cannot" if damage == "unreadable" else "has no file"
+    assert any(
+        f"frame {BAD_FRAME}" in line and "cam1" in line and why in line for line in result.problems
+    ), result.problems
     assert BAD_FRAME not in set(result.detections.frame[result.detections.camera_id == "cam1"])
     assert BAD_FRAME in set(result.detections.frame[result.detections.camera_id == "cam0"])
     # Camera 0's detections of that frame are single-view; the tracks coast through it.

@@ -65,6 +65,9 @@ def describe_path(path: Path) -> dict[str, Any]:
 def _fmt(value: Any) -> str:
     if value is None:
         return "-"
+    if isinstance(value, list):
+        shown = ", ".join(str(item) for item in value[:10])
+        return (shown + (f", … ({len(value)})" if len(value) > 10 else "")) or "none"
     if isinstance(value, float):
         return f"{value:g}"
     return str(value)
@@ -96,6 +99,7 @@ _SOURCE_FIELDS = (
     "recorded_frames",
     "first_file",
     "last_file",
+    "missing_frames",
 )
 _CAMERA_COLUMNS = ("id", "kind", "frames", "width", "height", "bit_depth", "stored_bit_depth")
 

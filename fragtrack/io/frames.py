@@ -28,6 +28,8 @@ VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv")
 MRAW_SUFFIXES = (".mraw", ".cihx", ".cih")
 DEFAULT_CHUNK = 64
 _DIGITS = re.compile(r"\d+")
+MAX_MISSING_FRACTION = 0.1
+"""An image folder may miss at most this fraction of its frame numbers (dropped frames)."""
 
 
 class FrameSource(ABC):
@@ -270,10 +272,15 @@ class ImageFolderSource(FrameSource):
     """A folder of PNG/TIFF files, one per frame.
 
     The frame number of a file is the last run of digits in its name (``frame_000123.png`` is
-    123). Numbers must be contiguous. With ``first_frame`` given, the file with the smallest
-    number is that frame and the others follow. Hidden files (``.name``) are ignored. The first
-    file is decoded when the source is opened; every other frame's size and type are checked
-    when it is read.
+    123). With ``first_frame`` given, the file with the smallest number is that frame and the
+    others follow. Hidden files (``.name``) are ignored. The first file is decoded when the
+    source is opened; every other frame's size and type are checked when it is read.
+
+    A frame dropped by the camera or lost in a copy leaves a gap in the numbers: the source
+    still spans first … last, :attr:`missing_frames` lists the gaps, and reading one raises a
+    :class:`FrameReadError` that says the file is missing (the pipeline skips that frame for
+    that camera and reports it). More than :data:`MAX_MISSING_FRACTION` of the span missing
+    is an error: the numbers are then not frame numbers (time stamps, every n-th frame).
     """
 
     kind = "images"
@@ -314,19 +321,23 @@ class ImageFolderSource(FrameSource):
                 )
             numbered[number] = file
         numbers = sorted(numbered)
-        for previous, current in pairwise(numbers):
-            if current != previous + 1:
-                raise ArchiveError(
-                    f"frames {previous + 1} … {current - 1} are missing (numbers must be "
-                    "contiguous)",
-                    path=folder,
-                    expected=f"a file for every frame {numbers[0]} … {numbers[-1]}",
-                )
-        self._files = [numbered[number] for number in numbers]
-        first = read_image_file(self._files[0])
+        span = numbers[-1] - numbers[0] + 1
+        gaps = [(a + 1, b - 1) for a, b in pairwise(numbers) if b != a + 1]
+        if span - len(numbers) > MAX_MISSING_FRACTION * span:
+            listed = ", ".join(f"{a} … {b}" for a, b in gaps[:3])
+            raise ArchiveError(
+                f"frames {listed}{' …' if len(gaps) > 3 else ''} are missing "
+                f"({span - len(numbers)} of {span}: numbers must be frame numbers)",
+                path=folder,
+                expected=f"a file for every frame {numbers[0]} … {numbers[-1]} but a few",
+            )
+        self._files: list[Path | None] = [
+            numbered.get(n) for n in range(numbers[0], span + numbers[0])
+        ]
+        first = read_image_file(self._files[0])  # type: ignore[arg-type]
         super().__init__(
             folder,
-            n_frames=len(self._files),
+            n_frames=span,
             width=first.shape[1],
             height=first.shape[0],
             dtype=first.dtype,
@@ -338,19 +349,33 @@ class ImageFolderSource(FrameSource):
 
     @property
     def files(self) -> tuple[Path, ...]:
-        """The frame files in frame order."""
-        return tuple(self._files)
+        """The frame files in frame order (the missing frames have none)."""
+        return tuple(file for file in self._files if file is not None)
+
+    @property
+    def missing_frames(self) -> tuple[int, ...]:
+        """Frame numbers inside the span that have no file."""
+        return tuple(self.first_frame + i for i, file in enumerate(self._files) if file is None)
 
     def frame_path(self, frame: int) -> Path:
-        return self._files[self._index(frame)]
+        return self._files[self._index(frame)] or self.path
 
     def _read_index(self, index: int) -> np.ndarray:
-        return read_image_file(self._files[index])
+        file = self._files[index]
+        if file is None:
+            raise FrameReadError(
+                f"frame {self.first_frame + index} has no file (missing from the folder)",
+                path=self.path,
+                field="frame",
+            )
+        return read_image_file(file)
 
     def describe(self) -> dict[str, Any]:
         summary = super().describe()
-        summary["first_file"] = self._files[0].name
-        summary["last_file"] = self._files[-1].name
+        files = self.files
+        summary["first_file"] = files[0].name
+        summary["last_file"] = files[-1].name
+        summary["missing_frames"] = list(self.missing_frames)
         return summary
 
 

@@ -220,8 +220,8 @@ def test_image_folder_errors(tmp_path: Path) -> None:
     gap = tmp_path / "gap"
     for number in (0, 1, 3):
         write_frame(gap / f"f{number:03d}.png", frame)
-    with pytest.raises(ArchiveError, match=r"gap: frames 2 … 2 are missing"):
-        open_frame_source(gap)
+    with pytest.raises(ArchiveError, match=r"gap: frames 2 … 2 are missing \(1 of 4"):
+        open_frame_source(gap)  # a quarter missing: these numbers are not frame numbers
     twice = tmp_path / "twice"
     write_frame(twice / "a_001.png", frame)
     write_frame(twice / "b_001.png", frame)
@@ -312,3 +312,16 @@ def test_truncated_video_is_an_error_on_open(tmp_path: Path) -> None:
     (tmp_path / "cut.avi").write_bytes(data[: len(data) // 2])  # the index still says 30
     with pytest.raises(ArchiveError, match=r"cut.avi: the container says 30 frames but its last"):
         open_frame_source(tmp_path / "cut.avi")
+
+
+def test_a_dropped_frame_leaves_a_gap_that_reads_as_missing(tmp_path: Path) -> None:
+    for number in range(20):
+        if number != 7:
+            write_frame(tmp_path / f"frame_{number:06d}.png", np.full((4, 5), number, np.uint8))
+    source = open_frame_source(tmp_path)
+    assert (source.first_frame, source.last_frame, len(source)) == (0, 19, 20)
+    assert source.missing_frames == (7,) and len(source.files) == 19
+    assert source.describe()["missing_frames"] == [7]
+    assert source.read(8)[0, 0] == 8 and source.read(6)[0, 0] == 6
+    with pytest.raises(FrameReadError, match=r"frame 7 has no file \(missing from the folder\)"):
+        source.read(7)
