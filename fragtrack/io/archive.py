@@ -331,19 +331,25 @@ def _targets(data: dict[str, Any], folder: Path, yaml_path: Path) -> TargetsSpec
     return TargetsSpec(board=board, spheres=spheres)
 
 
-def _check_same_recording(sources: list[FrameSource], yaml_path: Path, fps: float) -> None:
+def _check_same_recording(
+    sources: list[FrameSource], yaml_path: Path, fps: float, *, ranged: bool
+) -> None:
+    """Cameras of one recording; with ``frame_range`` set (``ranged``) each camera only has
+    to hold that range (:func:`_frame_range`), e.g. when one camera stopped a frame early."""
     reference = sources[0]
     for index, source in enumerate(sources):
         key = f"cameras[{index}].frames"
-        if index and source.n_frames != reference.n_frames:
+        if index and not ranged and source.n_frames != reference.n_frames:
             raise ArchiveError(
-                f"{source.path} holds {source.n_frames} frames but camera 0 "
-                f"({reference.path}) holds {reference.n_frames}",
+                f"{source.path} holds {source.n_frames} frames (frames {source.first_frame} … "
+                f"{source.last_frame}) but camera 0 ({reference.path}) holds "
+                f"{reference.n_frames} ({reference.first_frame} … {reference.last_frame})",
                 path=yaml_path,
                 field=key,
-                expected="the same number of frames in every camera",
+                expected="the same frames in every camera, or a 'frame_range' that every "
+                "camera holds",
             )
-        if index and source.first_frame != reference.first_frame:
+        if index and not ranged and source.first_frame != reference.first_frame:
             raise ArchiveError(
                 f"{source.path} starts at frame {source.first_frame} but camera 0 starts at "
                 f"{reference.first_frame}",
@@ -360,17 +366,20 @@ def _check_same_recording(sources: list[FrameSource], yaml_path: Path, fps: floa
             )
 
 
-def _frame_range(data: dict[str, Any], source: FrameSource, yaml_path: Path) -> tuple[int, int]:
+def _frame_range(
+    data: dict[str, Any], source: FrameSource, yaml_path: Path, camera_key: str = ""
+) -> tuple[int, int]:
     if "frame_range" not in data:
         return source.first_frame, source.last_frame
     first, last = (int(value) for value in data["frame_range"])
     if first < source.first_frame or last > source.last_frame:
+        holder = f"{camera_key} ({source.path})" if camera_key else "the recording"
         raise ArchiveError(
-            f"is [{first}, {last}] but the recording holds frames {source.first_frame} … "
+            f"is [{first}, {last}] but {holder} holds frames {source.first_frame} … "
             f"{source.last_frame}",
             path=yaml_path,
             field="frame_range",
-            expected="a range inside the recording",
+            expected="a range inside every camera's recording",
         )
     return first, last
 
@@ -498,8 +507,10 @@ def open_experiment(
             )
         )
     fps = float(data["fps"])
-    _check_same_recording(sources, yaml_path, fps)
+    _check_same_recording(sources, yaml_path, fps, ranged="frame_range" in data)
     frame_range = _frame_range(data, sources[0], yaml_path)
+    for index, source in enumerate(sources[1:], start=1):
+        _frame_range(data, source, yaml_path, f"cameras[{index}].frames")
     cameras_extra = []
     for index, (entry, source) in enumerate(zip(data["cameras"], sources, strict=True)):
         background = None

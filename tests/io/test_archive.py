@@ -317,17 +317,28 @@ def test_frame_counts_differ(experiment_folder: Path) -> None:
     (experiment_folder / "cameras/cam1/frames/frame_000015.png").unlink()
     _expect(
         experiment_folder,
-        lambda d: None,
+        lambda d: d.pop("frame_range"),
         ArchiveError,
         "cameras[1].frames",
-        "holds 5 frames but camera 0",
+        "holds 5 frames (frames 10 … 14) but camera 0",
     )
+    # One camera stopped a frame early: a frame_range that both hold opens the experiment.
+    data = load(experiment_folder)
+    data["frame_range"] = [10, 14]
+    write_experiment_yaml(experiment_folder, data)
+    assert open_experiment(experiment_folder).frame_range == (10, 14)
+    data["frame_range"] = [10, 15]
+    write_experiment_yaml(experiment_folder, data)
+    with pytest.raises(
+        ArchiveError, match=r"\[10, 15\] but cameras\[1\].frames .* holds frames 10 … 14"
+    ):
+        open_experiment(experiment_folder)
 
 
 def test_first_frames_differ(experiment_folder: Path) -> None:
     _expect(
         experiment_folder,
-        lambda d: d["cameras"][1].update(first_frame=0),
+        lambda d: (d.pop("frame_range"), d["cameras"][1].update(first_frame=0)),
         ArchiveError,
         "cameras[1].frames",
         "starts at frame 0 but camera 0 starts at 10",

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from fragtrack import cli
 from fragtrack.io.archive import write_frame
@@ -110,12 +111,15 @@ def test_info_archive_lists_broken_experiments(
     make_experiment(tmp_path, "good")
     broken = make_experiment(tmp_path, "bad")
     (broken / "cameras/cam1/frames/frame_000015.png").unlink()
+    data = yaml.safe_load((broken / "experiment.yaml").read_text())
+    del data["frame_range"]  # without it, the cameras must hold the same frames
+    (broken / "experiment.yaml").write_text(yaml.safe_dump(data))
     code, summary = _json(main, capsys, str(tmp_path))
     assert code == 2
     assert summary["kind"] == "archive"
     good, bad = sorted(summary["experiments"], key=lambda e: e["path"], reverse=True)
     assert good["id"] == "good" and "error" not in good
-    assert "holds 5 frames but camera 0" in bad["error"]
+    assert "holds 5 frames (frames 10 … 14) but camera 0" in bad["error"]
     assert main(["info", str(tmp_path)]) == 2
     assert "ERROR" in capsys.readouterr().out
 
