@@ -8,18 +8,31 @@ export). The same archive runs
 1. in-process: :func:`fragtrack.commands.run.run_in_process`, what ``fragtrack run
    --in-process`` calls (no Prefect), before and after the Prefect runs (their mean is the
    baseline: the load of a shared machine drifts);
-2. as the archive flow on a local Prefect server (SQLite), into a fresh store;
+2. as the archive flow, into a fresh store, either on a local Prefect server (SQLite,
+   ``--mode server``; its start is not counted) or in Prefect's ephemeral mode, what
+   ``fragtrack run`` does (``--mode ephemeral``: the temporary server's start is counted; its
+   database exists already, as it does after a user's first run);
 3. as the archive flow again, unchanged (everything cached).
 
-Usage: ``.venv/bin/python -m benchmarks.bench_orchestration [--experiments 26] [--archive DIR]``
-(``--archive`` keeps the synthesized archive in DIR and reuses it on the next call).
+Besides wall times it reports CPU seconds: of this process and its finished children
+(in-process work, with its camera worker processes; the Prefect client and the flows' work)
+and of the Prefect server process (live, read with psutil). BLAS runs one thread per
+caller (``OPENBLAS_NUM_THREADS=1`` unless set): the Prefect path runs tasks in threads, and
+several multi-threaded BLAS calls at once on two cores, or next to other load, slowed either
+path by up to 4× at random (measured 2026-12-13).
+
+Usage: ``.venv/bin/python -m benchmarks.bench_orchestration [--experiments 26] [--archive DIR]
+[--mode server|ephemeral]`` (``--archive`` keeps the synthesized archive in DIR and reuses
+it on the next call).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
+import resource
 import shutil
 import sys
 import tempfile
@@ -52,6 +65,32 @@ def _archive(folder: Path, args: argparse.Namespace) -> float:
     return time.perf_counter() - start
 
 
+def _cpu_self() -> float:
+    """CPU seconds of this process and of its finished children (the in-process path
+    segments the two cameras of a long experiment in two worker processes)."""
+    total = 0.0
+    for who in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN):
+        usage = resource.getrusage(who)
+        total += usage.ru_utime + usage.ru_stime
+    return total
+
+
+def _cpu_children() -> float:
+    """CPU seconds of the live child processes (the Prefect server), 0 without psutil."""
+    try:
+        import psutil
+    except ImportError:
+        return 0.0
+    total = 0.0
+    for child in psutil.Process().children(recursive=True):
+        try:
+            times = child.cpu_times()
+        except psutil.Error:
+            continue
+        total += times.user + times.system
+    return total
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--experiments", type=int, default=26)
@@ -60,14 +99,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", type=int, default=256)
     parser.add_argument("--max-concurrent", type=int, default=4)
     parser.add_argument("--archive", type=Path, help="keep (and reuse) the archive here")
+    parser.add_argument("--mode", choices=("server", "ephemeral"), default="server")
     args = parser.parse_args(argv)
     load = os.getloadavg()
     home = tempfile.mkdtemp(prefix="fragtrack-bench-prefect-")
     os.environ["PREFECT_HOME"] = home
+    os.environ.pop("PREFECT_API_URL", None)
     os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
     os.environ.setdefault("DO_NOT_TRACK", "1")
     os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy is imported
 
+    from prefect.server.api.server import SubprocessASGIServer
     from prefect.testing.utilities import prefect_test_harness
 
     from flows.archive import archive_flow
@@ -82,29 +125,38 @@ def main(argv: list[str] | None = None) -> int:
             archive = args.archive or root / "archive"
             synth_s = _archive(archive, args)
 
-            def in_process_run(name: str) -> float:
-                start = time.perf_counter()
+            def in_process_run(name: str) -> tuple[float, float]:
+                start, cpu = time.perf_counter(), _cpu_self()
                 failed = run_in_process(
                     str(archive), ArtifactStore(root / name), PipelineConfig(), quiet=True
                 )
                 assert not failed, failed
-                return time.perf_counter() - start
+                return time.perf_counter() - start, _cpu_self() - cpu
 
             # in-process before and after the Prefect runs: the machine's load drifts, the
             # mean of the two is the baseline
-            before = in_process_run("store-inprocess-1")
+            before, cpu_before = in_process_run("store-inprocess-1")
 
             start = time.perf_counter()
-            with prefect_test_harness(server_startup_timeout=120):
+            if args.mode == "server":
+                harness = prefect_test_harness(server_startup_timeout=120)
+            else:  # create the database once, as a user's first run did, then stop
+                ephemeral = SubprocessASGIServer()
+                ephemeral.start(timeout=120)
+                ephemeral.stop()
+                harness = contextlib.nullcontext()
+            with harness:
                 server = time.perf_counter() - start
                 store_url = str(root / "store-prefect")
-                start = time.perf_counter()
+                start, cpu, cpu_server = time.perf_counter(), _cpu_self(), _cpu_children()
                 first = archive_flow(
                     archive_url=str(archive),
                     store_url=store_url,
                     max_concurrent=args.max_concurrent,
                 )
                 first_s = time.perf_counter() - start
+                cpu = _cpu_self() - cpu
+                cpu_server = _cpu_children() - cpu_server
                 start = time.perf_counter()
                 second = archive_flow(
                     archive_url=str(archive),
@@ -112,8 +164,11 @@ def main(argv: list[str] | None = None) -> int:
                     max_concurrent=args.max_concurrent,
                 )
                 second_s = time.perf_counter() - start
-            after = in_process_run("store-inprocess-2")
+                if args.mode == "ephemeral":
+                    SubprocessASGIServer().stop()
+            after, cpu_after = in_process_run("store-inprocess-2")
             in_process = (before + after) / 2
+            cpu_in_process = (cpu_before + cpu_after) / 2
             store = ArtifactStore(store_url)
             manifest = read_manifest(store, "exp-000")
             tasks = len(manifest.entries) - 1  # the run's own entry is no task
@@ -131,10 +186,31 @@ def main(argv: list[str] | None = None) -> int:
         f"in-process:             {in_process:7.2f} s  ({in_process / n:6.3f} s/experiment; "
         f"before {before:.2f} s, after {after:.2f} s)"
     )
-    print(f"prefect server start:   {server:7.2f} s  (once, not counted below)")
-    print(f"prefect first run:      {first_s:7.2f} s  ({first_s / n:6.3f} s/experiment)")
+    print(
+        f"in-process CPU:         {cpu_in_process:7.2f} s  ({cpu_in_process / n:6.3f} s/experiment)"
+    )
+    if args.mode == "server":
+        print(f"prefect server start:   {server:7.2f} s  (once, not counted below)")
+    else:
+        print(f"ephemeral database:     {server:7.2f} s  (created once, not counted below)")
+    print(
+        f"prefect first run:      {first_s:7.2f} s  ({first_s / n:6.3f} s/experiment; "
+        f"{args.mode} mode)"
+    )
+    print(
+        f"prefect first run CPU:  {cpu + cpu_server:7.2f} s  (this process {cpu:.2f} s, "
+        f"server {cpu_server:.2f} s; {(cpu + cpu_server - cpu_in_process) / n:+.3f} s/experiment "
+        "against in-process)"
+    )
     print(f"prefect rerun (cached): {second_s:7.2f} s  ({second_s / n:6.3f} s/experiment)")
-    print(f"prefect overhead:       {100 * (first_s - in_process) / in_process:7.1f} %")
+    print(
+        f"prefect overhead:       {100 * (first_s - in_process) / in_process:7.1f} %  "
+        f"({(first_s - in_process) / n:+.3f} s/experiment wall)"
+    )
+    print(
+        f"prefect CPU overhead:   "
+        f"{100 * (cpu + cpu_server - cpu_in_process) / cpu_in_process:7.1f} %"
+    )
     print(f"rerun / first run:      {100 * second_s / first_s:7.1f} %")
     print(f"load average at the start: {load[0]:.1f}, at the end: {os.getloadavg()[0]:.1f}")
     return 0

@@ -1,22 +1,27 @@
-"""Run many experiments as child flow runs, at most N at a time; a failure is a result."""
+"""Run many experiments as child flow runs, at most N at a time; a failure is a result.
+
+Each experiment is a child flow run of the calling flow, started in a worker thread of its
+own (a copy of the caller's context, so that Prefect files it under the calling flow run):
+no wrapper task around it. A wrapper task cost a task run per experiment (its engine, three
+state events and their recording on the server) and showed twice in the run graph; it also
+opened a transaction that held back every step's cache record until the whole experiment
+ended (and rolled them all back when one fragment failed).
+"""
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+import contextvars
+import time
+from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any
-
-from prefect import task
-from prefect.cache_policies import NO_CACHE
-from prefect.futures import PrefectFuture, as_completed
-from prefect.transactions import BaseTransaction
 
 from flows.experiment import RUN_STAGE, pipeline_config, run_experiment_flow, run_is_fresh
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from tasks.artifacts import Progress
-from tasks.retry import retry_on_transient_io
+from tasks.retry import is_transient
 
 
 @dataclass(frozen=True)
@@ -34,28 +39,20 @@ def _reason(store: ArtifactStore, experiment_id: str, state: Any) -> str:
     return str(getattr(state, "message", "") or "failed")
 
 
-@contextmanager
-def _own_transactions() -> Iterator[None]:
-    """Run the body with no active Prefect transaction.
-
-    A task opens a transaction, and the transactions of tasks run inside it (here: every step
-    of the child experiment run) become its children: their cache records are written only
-    when it commits, at the end of the whole experiment, and one failed step (a failed
-    fragment) rolls back all of them, so a rerun would find no Prefect cache record of any
-    step. Without a parent, each step's record is written when that step completes.
-    """
-    token = BaseTransaction.__var__.set(None)
-    try:
-        yield
-    finally:
-        BaseTransaction.__var__.reset(token)
-
-
-@task(name="experiment-run", cache_policy=NO_CACHE, persist_result=False)
 def run_experiment(
-    job: ExperimentJob, store_spec: dict[str, Any], config: dict[str, Any] | None
+    job: ExperimentJob,
+    store: ArtifactStore,
+    config: dict[str, Any] | None,
+    *,
+    retries: int = 0,
+    retry_backoff_s: float = 0.0,
 ) -> dict[str, Any]:
-    """Run ``job`` as a child flow run; never raises for a failed experiment.
+    """Run ``job`` as a child flow run of the current flow run; never raises for a failed
+    experiment.
+
+    A run that cannot even start for a transient reason (:func:`tasks.retry.is_transient`:
+    the API answering 503 under load, a dropped connection) is started again up to
+    ``retries`` times, waiting ``retry_backoff_s`` and twice as long each further time.
 
     Returns
     -------
@@ -63,18 +60,24 @@ def run_experiment(
         ``experiment_id``, ``folder``, ``status`` (completed | failed), ``error`` and
         ``cached`` (False: it ran).
     """
-    with _own_transactions():
-        state = run_experiment_flow(
-            experiment_dir=job.folder,
-            store_url=store_spec["url"],
-            experiment_id=job.experiment_id,
-            storage_options=store_spec["storage_options"],
-            config=config,
-        )
     result = {"experiment_id": job.experiment_id, "folder": job.folder, "cached": False}
+    for attempt in range(retries + 1):
+        try:
+            state = run_experiment_flow(
+                experiment_dir=job.folder,
+                store_url=store.spec["url"],
+                experiment_id=job.experiment_id,
+                storage_options=store.spec["storage_options"],
+                config=config,
+            )
+        except Exception as exc:  # the run could not start (the API down or overloaded)
+            if attempt < retries and is_transient(exc):
+                time.sleep(retry_backoff_s * 2**attempt)
+                continue
+            return {**result, "status": "failed", "error": f"{type(exc).__name__}: {exc}"}
+        break
     if state.is_completed():
         return {**result, "status": "completed", "error": None}
-    store = ArtifactStore(store_spec["url"], storage_options=store_spec["storage_options"])
     return {**result, "status": "failed", "error": _reason(store, job.experiment_id, state)}
 
 
@@ -86,8 +89,8 @@ def run_experiments(
     max_concurrent: int,
     progress_key: str,
 ) -> list[dict[str, Any]]:
-    """Run ``jobs`` with at most ``max_concurrent`` in flight (a sliding window); call inside a
-    flow. Results come back in the order of ``jobs``; a progress artifact follows them.
+    """Run ``jobs`` with at most ``max_concurrent`` in flight; call inside a flow. Results
+    come back in the order of ``jobs``; a progress artifact follows them.
 
     An experiment whose last run is fresh (:func:`flows.experiment.run_is_fresh`) starts no
     flow run at all: its row says ``cached``. This is what makes the rerun of a finished
@@ -97,43 +100,42 @@ def run_experiments(
         raise ValueError(f"max_concurrent is {max_concurrent}; expected at least 1")
     settings = pipeline_config(config).orchestration
     progress = Progress(progress_key, len(jobs), f"experiments done of {len(jobs)}")
-    pending = list(enumerate(jobs))
-    running: dict[PrefectFuture[dict[str, Any]], int] = {}
     results: dict[int, dict[str, Any]] = {}
-    while pending or running:
-        while pending and len(running) < max_concurrent:
-            index, job = pending.pop(0)
+    with ThreadPoolExecutor(max_workers=max_concurrent, thread_name_prefix="experiment") as pool:
+        running: dict[Future[dict[str, Any]], int] = {}
+        for index, job in enumerate(jobs):
             if run_is_fresh(store, job.experiment_id, job.folder, config):
-                results[index] = {
-                    "experiment_id": job.experiment_id,
-                    "folder": job.folder,
-                    "cached": True,
-                    "status": "completed",
-                    "error": None,
-                }
+                results[index] = {**_row(job), "cached": True, "status": "completed"}
                 progress.advance()
                 continue
-            future = run_experiment.with_options(
-                task_run_name=f"run-{job.experiment_id}",
-                retries=settings.retries,
-                retry_delay_seconds=settings.retry_backoff_s,
-                retry_condition_fn=retry_on_transient_io,
-            ).submit(job, store.spec, config)
-            running[future] = index
-        if not running:
-            continue
-        finished = next(as_completed(list(running)))
-        index = running.pop(finished)
-        outcome = finished.result(raise_on_failure=False)
-        if isinstance(outcome, BaseException):  # the run could not even start (API down)
-            job = jobs[index]
-            outcome = {
-                "experiment_id": job.experiment_id,
-                "folder": job.folder,
-                "cached": False,
-                "status": "failed",
-                "error": f"{type(outcome).__name__}: {outcome}",
-            }
-        results[index] = outcome
-        progress.advance()
+            # each run gets a copy of this flow run's context: Prefect files the child flow
+            # run under it (a thread of the pool would otherwise start a flow of its own)
+            running[
+                pool.submit(
+                    contextvars.copy_context().run,
+                    run_experiment,
+                    job,
+                    store,
+                    config,
+                    retries=settings.retries,
+                    retry_backoff_s=settings.retry_backoff_s,
+                )
+            ] = index
+        for finished in as_completed(running):
+            index = running[finished]
+            try:
+                results[index] = finished.result()
+            except Exception as exc:  # a bug of ours in one run never loses the others
+                results[index] = {**_row(jobs[index]), "error": f"{type(exc).__name__}: {exc}"}
+            progress.advance()
     return [results[index] for index in range(len(jobs))]
+
+
+def _row(job: ExperimentJob) -> dict[str, Any]:
+    return {
+        "experiment_id": job.experiment_id,
+        "folder": job.folder,
+        "cached": False,
+        "status": "failed",
+        "error": None,
+    }

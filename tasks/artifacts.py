@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import re
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 from uuid import UUID
@@ -53,16 +54,24 @@ def artifact_key(*parts: object) -> str:
 class Progress:
     """A progress artifact that follows ``done`` out of ``total`` work items.
 
-    Updates go to the API only when the whole percentage changes, so a loop over thousands
-    of items makes at most about a hundred calls.
+    Updates go to the API only when the whole percentage changes and at least
+    ``min_interval_s`` after the last one (the UI polls every few seconds: faster updates
+    are never seen, each costs an API call); the last item's 100 % is always sent. A loop
+    over thousands of items makes at most about a hundred calls, a short one two.
     """
 
-    def __init__(self, key: str, total: int, description: str = "") -> None:
+    def __init__(
+        self, key: str, total: int, description: str = "", *, min_interval_s: float = 1.0
+    ) -> None:
         if total < 0:
             raise ValueError(f"total is {total}; expected a non-negative count")
+        if min_interval_s < 0:
+            raise ValueError(f"min_interval_s is {min_interval_s}; expected >= 0")
         self.total = total
         self.done = 0
-        self._shown = 0.0
+        self.min_interval_s = min_interval_s
+        self._shown = 100.0 if total == 0 else 0.0
+        self._shown_at = time.monotonic()
         self.artifact_id: UUID = create_progress_artifact(
             progress=100.0 if total == 0 else 0.0, key=key, description=description or None
         )
@@ -75,9 +84,13 @@ class Progress:
         """Count ``count`` more items done; returns the percentage."""
         self.done += count
         percent = self.percent
-        if math.floor(percent) != math.floor(self._shown) or percent >= 100.0:
+        if percent == self._shown:
+            return percent
+        due = time.monotonic() - self._shown_at >= self.min_interval_s
+        if percent >= 100.0 or (due and math.floor(percent) != math.floor(self._shown)):
             update_progress_artifact(artifact_id=self.artifact_id, progress=percent)
             self._shown = percent
+            self._shown_at = time.monotonic()
         return percent
 
 
