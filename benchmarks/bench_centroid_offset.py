@@ -74,9 +74,8 @@ def measure(seed: int) -> list[dict[str, object]]:
     path = {f: plan.poses(f)[0][:3, 3] for f in both}
     joint = fragment_hull(contours, cameras, path, ShapeConfig(max_frames=len(_FRAMES)))
     diameter = fragment.shape.equivalent_diameter_mm
-    joint_pct = (
-        float(100 * np.linalg.norm(joint.mesh.center_mass) / diameter) if joint.ok else np.nan
-    )
+    joint_offset = joint.mesh.center_mass if joint.ok else np.full(3, np.nan)
+    joint_pct = float(100 * np.linalg.norm(joint_offset) / diameter)
     rows = []
     for frame in both:
         (det_a, mask_a, _), (det_b, mask_b, _) = (
@@ -106,6 +105,9 @@ def measure(seed: int) -> list[dict[str, object]]:
                 "offset_z_mm": float(measured[2] - com[2]),
                 "hull_offset_pct": hull_pct,
                 "joint_hull_offset_pct": joint_pct,
+                "joint_hull_x_mm": float(joint_offset[0]),
+                "joint_hull_y_mm": float(joint_offset[1]),
+                "joint_hull_z_mm": float(joint_offset[2]),
             }
         )
     return rows
@@ -148,6 +150,9 @@ def main(argv: list[str] | None = None) -> int:
         y=("offset_y_mm", "mean"),
         z=("offset_z_mm", "mean"),
         hull=("joint_hull_offset_pct", "first"),
+        hx=("joint_hull_x_mm", "first"),
+        hy=("joint_hull_y_mm", "first"),
+        hz=("joint_hull_z_mm", "first"),
     )
     silhouette = 100 * np.linalg.norm(per_fragment[["x", "y", "z"]], axis=1)
     silhouette /= per_fragment.diameter_mm.to_numpy()
@@ -158,6 +163,27 @@ def main(argv: list[str] | None = None) -> int:
         f"{np.median(silhouette[both]):.2f} %, joint hull {np.median(hull[both]):.2f} %; the hull "
         f"is closer for {int(np.sum(hull[both] < silhouette[both]))}, paired difference "
         f"(hull − silhouette) median {np.median(hull[both] - silhouette[both]):+.2f} points"
+    )
+    # A blend (1 − k)·silhouette + k·hull: k chosen on the even seeds, scored on the odd ones.
+    s_vec = per_fragment[["x", "y", "z"]].to_numpy()[both]
+    h_vec = per_fragment[["hx", "hy", "hz"]].to_numpy()[both]
+    d = per_fragment.diameter_mm.to_numpy()[both]
+    even = per_fragment.index.to_numpy()[both] % 2 == 0
+    weights = np.linspace(0.0, 1.0, 11)
+
+    def blend_median(k: float, mask: np.ndarray) -> float:
+        error = np.linalg.norm((1 - k) * s_vec[mask] + k * h_vec[mask], axis=1) / d[mask]
+        return float(100 * np.median(error))
+
+    best = min(weights, key=lambda k: blend_median(k, even))
+    cosine = np.sum(s_vec * h_vec, axis=1) / (
+        np.linalg.norm(s_vec, axis=1) * np.linalg.norm(h_vec, axis=1)
+    )
+    print(
+        f"blend: median cosine between the two offsets {np.median(cosine):.2f}; k = {best:.1f} "
+        f"chosen on {int(even.sum())} fragments; held out ({int((~even).sum())}): silhouette "
+        f"{blend_median(0.0, ~even):.2f} %, hull {blend_median(1.0, ~even):.2f} %, blend "
+        f"{blend_median(best, ~even):.2f} %"
     )
     return 0
 
