@@ -23,7 +23,6 @@ from prefect.futures import as_completed
 
 from fragtrack.config import OrchestrationConfig, PipelineConfig, config_from_dict
 from fragtrack.errors import ArchiveError, FragtrackError, StoreError
-from fragtrack.io.archive import open_experiment
 from fragtrack.io.experiment_spec import EXPERIMENT_FILE
 from fragtrack.io.manifest import (
     cache_key,
@@ -38,6 +37,7 @@ from fragtrack.io.manifest import (
 from fragtrack.io.store import ArtifactStore, check_experiment_id
 from fragtrack.io.yamlfile import read_yaml_mapping
 from tasks.artifacts import Progress, artifact_key, publish_experiment
+from tasks.experiments import open_for_step
 from tasks.segment import (
     background_digest,
     background_stage,
@@ -207,7 +207,7 @@ def _segment(
     output digests of every chunk; raises the first chunk's error when one failed (after all
     of them finished, so that a rerun recomputes only the failed ones).
     """
-    experiment = open_experiment(experiment_dir)
+    experiment = open_for_step(experiment_dir)
     mode = settings.orchestration.digest_mode
     config = segmentation_config(settings)
     common = {"experiment_dir": experiment_dir, "experiment_id": experiment_id, "config": config}

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 from fragtrack.config import PipelineConfig, SegmentationConfig, config_from_dict
-from fragtrack.io.archive import Experiment, open_experiment
+from fragtrack.io.archive import Experiment
 from fragtrack.io.manifest import DigestMode, digest_frame_source, digest_value
 from fragtrack.io.store import ArtifactStore
 from fragtrack.pipeline import (
@@ -27,6 +27,7 @@ from fragtrack.pipeline import (
     segment_chunk,
     tracking_cameras,
 )
+from tasks.experiments import open_for_step
 
 BACKGROUND_STAGE = "background"
 SEGMENT_STAGE = "segment"
@@ -116,7 +117,7 @@ def background_step(
     dict
         ``{key: sha256}`` of the stored model.
     """
-    experiment = open_experiment(experiment_dir)
+    experiment = open_for_step(experiment_dir)
     settings = config_from_dict(PipelineConfig, config, source="background step config")
     model = background_model(experiment, camera_id, settings.segmentation)
     return save_background(store, experiment_id, camera_id, model)
@@ -140,7 +141,7 @@ def segment_chunk_step(
     dict
         ``{key: sha256}`` of the chunk's two artifacts.
     """
-    experiment = open_experiment(experiment_dir)
+    experiment = open_for_step(experiment_dir)
     settings = config_from_dict(PipelineConfig, config, source="segment step config")
     model = load_background(store, experiment_id, camera_id)
     detections, skipped = segment_chunk(experiment, camera_id, frames, model, settings.segmentation)

@@ -15,7 +15,6 @@ from dataclasses import asdict
 from typing import Any
 
 from fragtrack.config import PipelineConfig, config_from_dict
-from fragtrack.io.archive import open_experiment
 from fragtrack.io.store import ArtifactStore
 from fragtrack.reconstruction import (
     centred_track_key,
@@ -28,6 +27,7 @@ from fragtrack.reconstruction import (
 )
 from fragtrack.schema import FRAGMENTS, TRACKS, from_records
 from fragtrack.shape.prior import shipped_prior
+from tasks.experiments import open_for_step
 
 STAGE = "shape"
 EXPORT_STAGE = "export"
@@ -54,7 +54,7 @@ def shape_fragment_step(
     config: dict[str, Any],
 ) -> dict[str, str]:
     """Reconstruct one fragment; write its row (and GLB when it has a hull)."""
-    experiment = open_experiment(experiment_dir)
+    experiment = open_for_step(experiment_dir)
     settings = config_from_dict(PipelineConfig, config, source="shape step config")
     tables = load_tracking_tables(store, experiment_id)
     row = reconstruct_one(
@@ -82,7 +82,7 @@ def export_step(
 ) -> dict[str, str]:
     """Merge the fragments' rows into fragments.parquet, their hull-centred track rows into
     tracks.parquet, and write report.md."""
-    experiment = open_experiment(experiment_dir)
+    experiment = open_for_step(experiment_dir)
     fragments = merge_fragment_rows(
         store, experiment, row_keys, {int(k): v for k, v in failed.items()}, method
     )

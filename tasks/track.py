@@ -9,9 +9,9 @@ from dataclasses import asdict
 from typing import Any
 
 from fragtrack.config import PipelineConfig, config_from_dict
-from fragtrack.io.archive import open_experiment
 from fragtrack.io.store import ArtifactStore
 from fragtrack.pipeline import load_detection_chunks, save_tracking, track_detections
+from tasks.experiments import open_for_step
 
 STAGE = "track"
 RESULT_SECTIONS = ("stereo", "tracking", "motion")
@@ -54,7 +54,7 @@ def track_step(
     dict
         ``{key: sha256}`` of the four tables.
     """
-    experiment = open_experiment(experiment_dir)
+    experiment = open_for_step(experiment_dir)
     settings = config_from_dict(PipelineConfig, config, source="track step config")
     detections, problems = load_detection_chunks(
         store, experiment_id, [(str(camera), int(index)) for camera, index in chunks]
