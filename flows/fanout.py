@@ -11,9 +11,11 @@ ended (and rolled them all back when one fragment failed).
 from __future__ import annotations
 
 import contextvars
+import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,6 +24,32 @@ from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from tasks.artifacts import Progress
 from tasks.retry import is_transient
+
+log = logging.getLogger(__name__)
+_LISTENERS: list[Callable[[dict[str, Any]], None]] = []
+
+
+@contextmanager
+def experiment_listener(callback: Callable[[dict[str, Any]], None]) -> Iterator[None]:
+    """Call ``callback(row)`` as each experiment of a run ends (or is found cached).
+
+    For the command line's progress bar: a listener hears the archive runs that execute in
+    this process (``fragtrack run``), not those of a worker elsewhere; the dashboard's
+    progress artifact serves those. ``row`` is the experiment's result row.
+    """
+    _LISTENERS.append(callback)
+    try:
+        yield
+    finally:
+        _LISTENERS.remove(callback)
+
+
+def _notify(row: dict[str, Any]) -> None:
+    for callback in list(_LISTENERS):
+        try:
+            callback(row)
+        except Exception:  # a listener's bug never stops the run
+            log.exception("experiment listener %r failed", callback)
 
 
 @dataclass(frozen=True)
@@ -107,6 +135,7 @@ def run_experiments(
             if run_is_fresh(store, job.experiment_id, job.folder, config):
                 results[index] = {**_row(job), "cached": True, "status": "completed"}
                 progress.advance()
+                _notify(results[index])
                 continue
             # each run gets a copy of this flow run's context: Prefect files the child flow
             # run under it (a thread of the pool would otherwise start a flow of its own)
@@ -128,6 +157,7 @@ def run_experiments(
             except Exception as exc:  # a bug of ours in one run never loses the others
                 results[index] = {**_row(jobs[index]), "error": f"{type(exc).__name__}: {exc}"}
             progress.advance()
+            _notify(results[index])
     return [results[index] for index in range(len(jobs))]
 
 

@@ -190,6 +190,11 @@ class OrchestrationConfig:
     """Address of a running Dask scheduler; empty starts a local cluster."""
     dask_workers: int = 2
     """Worker processes of the local Dask cluster when no address is given."""
+    segment_processes: int = 0
+    """Processes that segment the frame chunks (one pool per run, shared by its tasks): 0 is
+    one per CPU core with the ``threads`` runner and none with ``dask`` (its workers are
+    processes already); 1 segments in the task's own thread. Segmentation holds the GIL for
+    much of its time, so chunk tasks in threads slow each other (benchmarks/RESULTS.md)."""
 
 
 @dataclass(frozen=True)

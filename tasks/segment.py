@@ -9,11 +9,22 @@ after a crash in one chunk recomputes only that chunk. The tracking step
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 import re
+import threading
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from fragtrack.config import PipelineConfig, SegmentationConfig, config_from_dict
+from fragtrack.config import (
+    OrchestrationConfig,
+    PipelineConfig,
+    SegmentationConfig,
+    config_from_dict,
+)
+from fragtrack.errors import InputError
 from fragtrack.io.archive import Experiment
 from fragtrack.io.manifest import DigestMode, digest_frame_source, digest_value
 from fragtrack.io.store import ArtifactStore
@@ -141,8 +152,64 @@ def segment_chunk_step(
     dict
         ``{key: sha256}`` of the chunk's two artifacts.
     """
-    experiment = open_for_step(experiment_dir)
     settings = config_from_dict(PipelineConfig, config, source="segment step config")
     model = load_background(store, experiment_id, camera_id)
-    detections, skipped = segment_chunk(experiment, camera_id, frames, model, settings.segmentation)
+    processes = segment_processes(settings.orchestration)
+    job = (experiment_dir, camera_id, list(frames), model, settings.segmentation)
+    if processes > 1:
+        try:
+            detections, skipped = _pool(processes).submit(_segment_here, *job).result()
+        except BrokenProcessPool:  # a worker died (killed, out of memory): a new pool next time
+            _reset_pool()
+            raise
+    else:
+        detections, skipped = _segment_here(*job)
     return save_detection_chunk(store, experiment_id, camera_id, index, detections, skipped)
+
+
+def segment_processes(orchestration: OrchestrationConfig) -> int:
+    """How many processes segment chunks (``orchestration.segment_processes``, 0 resolved)."""
+    if orchestration.segment_processes < 0:
+        raise InputError(
+            f"is {orchestration.segment_processes}",
+            field="orchestration.segment_processes",
+            expected="≥ 0",
+        )
+    if orchestration.segment_processes:
+        return orchestration.segment_processes
+    return 1 if orchestration.task_runner == "dask" else os.cpu_count() or 1
+
+
+def _segment_here(
+    experiment_dir: str,
+    camera_id: str,
+    frames: list[int],
+    model: Any,
+    config: SegmentationConfig,
+) -> tuple[Any, dict[int, str]]:
+    experiment = open_for_step(experiment_dir)
+    return segment_chunk(experiment, camera_id, frames, model, config)
+
+
+_POOL: ProcessPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(processes: int) -> ProcessPoolExecutor:
+    """The process pool of this process's runs (made on first use; its size then stays)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            # spawn, not fork: the flow runs threads (a forked child of a threaded process
+            # may inherit a held lock)
+            context = multiprocessing.get_context("spawn")
+            _POOL = ProcessPoolExecutor(max_workers=processes, mp_context=context)
+        return _POOL
+
+
+def _reset_pool() -> None:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is not None:
+            _POOL.shutdown(wait=False, cancel_futures=True)
+        _POOL = None

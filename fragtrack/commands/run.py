@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from fragtrack.config import PipelineConfig, config_to_dict, load_config
 from fragtrack.errors import FragtrackError
-from fragtrack.io.archive import open_archive
+from fragtrack.io.archive import discover_experiments, open_archive
 from fragtrack.io.store import ArtifactStore
 from fragtrack.pipeline import save_tracking, track_experiment
 from fragtrack.reconstruction import experiment_report, reconstruct_fragments
@@ -98,11 +98,22 @@ def run(args: argparse.Namespace) -> int:
         print(f"results: {args.store}")
         return 1 if failed else 0
 
-    from flows.archive import archive_flow  # Prefect only where a command runs on it
+    from flows.archive import archive_flow, archive_path  # Prefect only where a command runs
+    from flows.fanout import experiment_listener
 
-    summary = archive_flow(
-        archive_url=str(args.archive), store_url=str(args.store), config=config_to_dict(config)
-    )
+    total = len(discover_experiments(archive_path(str(args.archive))))
+    with (
+        tqdm(
+            total=total, unit="experiment", desc="archive", file=sys.stderr, disable=args.quiet
+        ) as bar,
+        experiment_listener(lambda row: bar.update(1)),
+    ):
+        summary = archive_flow(
+            archive_url=str(args.archive),
+            store_url=str(args.store),
+            config=config_to_dict(config),
+        )
+        bar.update(max(total - bar.n, 0))  # experiments refused before they ran
     for row in summary["results"]:
         line = f"{row['experiment_id']}: {row['status']}"
         if row.get("cached"):

@@ -17,6 +17,7 @@ from prefect.artifacts import Artifact
 
 from flows.archive import archive_flow
 from flows.experiment import experiment_flow
+from flows.fanout import experiment_listener
 from flows.rerun import rerun_flow
 from fragtrack.config import OrchestrationConfig
 from fragtrack.errors import ArchiveError, StoreError
@@ -99,9 +100,12 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
 
     # a second run of the unchanged archive recomputes nothing: the finished experiments
     # start no flow run at all (their run entries are fresh), their entries are untouched
-    second = archive_flow(
-        archive_url=str(archive), store_url=store_url, max_concurrent=2, return_state=True
-    )
+    heard: list[tuple[str, bool]] = []  # what the command line's progress bar hears
+    with experiment_listener(lambda row: heard.append((row["experiment_id"], row["cached"]))):
+        second = archive_flow(
+            archive_url=str(archive), store_url=store_url, max_concurrent=2, return_state=True
+        )
+    assert sorted(heard) == [("exp-a", True), ("exp-b", True), ("exp-bad", False)]
     rows = {row["experiment_id"]: row for row in second.result()["results"]}
     assert {k: (r["status"], r["cached"]) for k, r in rows.items()} == {
         "exp-a": ("completed", True),

@@ -5,6 +5,7 @@ only, and the tables equal the in-process path's."""
 from __future__ import annotations
 
 import dataclasses
+import os
 import shutil
 from pathlib import Path
 
@@ -92,3 +93,15 @@ def test_chunks_fail_alone_rerun_recomputes_them_tables_equal_in_process(
     assert len(flow_tables["detections"]) > 0 and flow_tables["tracks"]["track_id"].nunique() == 2
     for name, table in own_tables.items():
         pd.testing.assert_frame_equal(flow_tables[name], table, check_exact=True, obj=name)
+
+
+def test_chunk_segmentation_processes_resolve_from_the_runner() -> None:
+    from fragtrack.config import OrchestrationConfig
+    from fragtrack.errors import InputError
+    from tasks.segment import segment_processes
+
+    assert segment_processes(OrchestrationConfig()) == max(os.cpu_count() or 1, 1)
+    assert segment_processes(OrchestrationConfig(task_runner="dask")) == 1
+    assert segment_processes(OrchestrationConfig(segment_processes=3)) == 3
+    with pytest.raises(InputError, match=r"orchestration.segment_processes.*is -1"):
+        segment_processes(OrchestrationConfig(segment_processes=-1))
