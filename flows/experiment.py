@@ -45,6 +45,7 @@ from tasks.segment import (
     frames_digest,
     plan_chunks,
     segment_chunk_step,
+    segment_processes,
     segmentation_config,
 )
 from tasks.shape import EXPORT_STAGE as EXPORT
@@ -253,6 +254,7 @@ def _segment(
                 "camera_id": plan.camera_id,
                 "index": plan.index,
                 "frames": list(plan.frames),
+                "processes": segment_processes(settings.orchestration),  # not in the cache key
             },
             orchestration=settings.orchestration,
         )

@@ -143,9 +143,14 @@ def segment_chunk_step(
     index: int,
     frames: list[int],
     config: dict[str, Any],
+    processes: int = 1,
 ) -> dict[str, str]:
     """Segment one chunk of one camera against its stored background; store the detections
     (:data:`~fragtrack.schema.DETECTIONS`) and the frames that could not be read.
+
+    With ``processes`` > 1 the chunk is segmented in this process's pool of that many
+    processes (:func:`segment_processes`), not in the task's thread; a daemonic process (a
+    Dask worker) cannot have children and segments in its thread.
 
     Returns
     -------
@@ -154,9 +159,8 @@ def segment_chunk_step(
     """
     settings = config_from_dict(PipelineConfig, config, source="segment step config")
     model = load_background(store, experiment_id, camera_id)
-    processes = segment_processes(settings.orchestration)
     job = (experiment_dir, camera_id, list(frames), model, settings.segmentation)
-    if processes > 1:
+    if processes > 1 and not multiprocessing.current_process().daemon:
         try:
             detections, skipped = _pool(processes).submit(_segment_here, *job).result()
         except BrokenProcessPool:  # a worker died (killed, out of memory): a new pool next time
