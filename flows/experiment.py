@@ -43,6 +43,7 @@ from tasks.segment import (
     background_stage,
     background_step,
     frames_digest,
+    network_digest,
     plan_chunks,
     segment_chunk_step,
     segment_processes,
@@ -211,6 +212,7 @@ def _segment(
     experiment = open_for_step(experiment_dir)
     mode = settings.orchestration.digest_mode
     config = segmentation_config(settings)
+    weights = network_digest(settings)
     common = {"experiment_dir": experiment_dir, "experiment_id": experiment_id, "config": config}
     plans = plan_chunks(experiment, settings.orchestration.frame_chunk)
     backgrounds = {
@@ -246,6 +248,7 @@ def _segment(
             input_digests={
                 **summary,
                 **models[plan.camera_id],
+                **weights,
                 "frames": frames_digest(experiment, plan.camera_id, plan.frames, mode=mode),
             },
             source=experiment_dir,

@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "fragtrack.commands.run",
     "fragtrack.commands.rerun",
     "fragtrack.commands.evaluate",
+    "fragtrack.commands.train_maskrcnn",
 )
 
 EXIT_INPUT_ERROR = 2

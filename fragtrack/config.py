@@ -58,8 +58,53 @@ class SynthConfig:
 
 
 @dataclass(frozen=True)
+class MaskRCNNConfig:
+    """Settings of the Mask R-CNN that decides the components background subtraction found
+    (:mod:`fragtrack.segmentation.maskrcnn`)."""
+
+    weights: str | None = None
+    """The weights file written by ``fragtrack train-maskrcnn`` (needed for method maskrcnn)."""
+    score: float = 0.5
+    """Smallest instance score kept."""
+    mask_threshold: float = 0.5
+    """Mask probability above which a pixel belongs to an instance."""
+    edge_probability: float = 0.1
+    """Component pixels below ``mask_threshold`` but at least this probable for an instance
+    are its soft outer edge (measured with their coverage, as background subtraction does)."""
+    keep_iou: float = 0.85
+    """One instance whose mask covers the component at least this well (IoU) keeps the
+    component's background detection."""
+    crop_pad_px: int = 16
+    """Background around each component's box in the network's crop."""
+    batch_size: int = 8
+    """Crops per forward pass."""
+    threads: int = 1
+    """Torch threads per segmenting process (processes already run one per camera or core)."""
+
+
+@dataclass(frozen=True)
+class MaskRCNNTrainConfig:
+    """Settings of training the Mask R-CNN (``fragtrack train-maskrcnn``)."""
+
+    iterations: int = 3000
+    batch_size: int = 4
+    learning_rate: float = 0.02
+    weight_decay: float = 1e-4
+    seed: int = 0
+    fpn_channels: int = 64
+    frames_per_camera: int = 40
+    """Frames drawn (evenly spaced) from each camera of each training experiment."""
+    threads: int = 2
+
+
+@dataclass(frozen=True)
 class SegmentationConfig:
     """Settings of segmentation by background subtraction (:mod:`fragtrack.segmentation`)."""
+
+    method: Literal["background", "maskrcnn"] = "background"
+    """``maskrcnn``: background subtraction's components are decided by the trained network
+    (overlapping fragments split, shadows dropped); needs ``maskrcnn.weights``."""
+    maskrcnn: MaskRCNNConfig = field(default_factory=MaskRCNNConfig)
 
     background_frames: int = 10
     """Frames for the background model when the archive has no background frames: the first N."""

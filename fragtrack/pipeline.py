@@ -13,18 +13,23 @@ every such problem, frames without detections, one-view and ambiguous detections
 
 from __future__ import annotations
 
+import functools
 import multiprocessing
+import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from fragtrack.config import PipelineConfig, SegmentationConfig
-from fragtrack.errors import FrameReadError, InputError
+from fragtrack.errors import ConfigError, FrameReadError, InputError
+from fragtrack.io.annotations import labelled_frames, read_labels
 from fragtrack.io.archive import Experiment, open_experiment
 from fragtrack.io.frames import FrameSource
+from fragtrack.io.maskrcnn_weights import read_weights
 from fragtrack.io.store import ArtifactStore
 from fragtrack.motion import smooth_tracks
 from fragtrack.records import Camera
@@ -130,6 +135,7 @@ def segment_chunk(
         Frame number → why it could not be read (such frames are left out).
     """
     skipped: dict[int, str] = {}
+    segment = frame_segmenter(model, config)
     frames, kept = _read_chunk(experiment.frames(camera_id), list(numbers), skipped)
     detections = segment_frames(
         frames,
@@ -139,8 +145,78 @@ def segment_chunk(
         camera_id=camera_id,
         experiment_id=experiment.experiment_id,
         fps=experiment.fps,
+        segment=segment,
     )
     return detections, skipped
+
+
+@functools.lru_cache(maxsize=2)
+def _network(path: str, mtime_ns: int, size: int, threads: int) -> Any:
+    """The Mask R-CNN of a weights file, loaded once per process (and again if it changes)."""
+    import torch
+
+    from fragtrack.segmentation.maskrcnn import network_from_weights
+
+    torch.set_num_threads(threads)
+    try:
+        return network_from_weights(read_weights(path))
+    except InputError as exc:
+        if exc.path is None:
+            raise InputError(
+                exc.message, path=path, field=exc.field, expected=exc.expected
+            ) from exc
+        raise
+
+
+def check_segmentation(config: SegmentationConfig) -> None:
+    """Fail early, before any frame is read, on a Mask R-CNN setting that cannot work.
+
+    Raises
+    ------
+    ConfigError
+        ``method`` is ``maskrcnn`` without ``maskrcnn.weights``.
+    InputError
+        The weights file is missing or unreadable (names the file).
+    """
+    if config.method != "maskrcnn":
+        return
+    weights = config.maskrcnn.weights
+    if not weights:
+        raise ConfigError(
+            "is not set",
+            field="segmentation.maskrcnn.weights",
+            expected="the weights file of `fragtrack train-maskrcnn` for method maskrcnn",
+        )
+    stat = os.stat(weights) if os.path.isfile(weights) else None
+    if stat is None:
+        raise InputError(
+            "does not exist",
+            path=weights,
+            field="segmentation.maskrcnn.weights",
+            expected="a weights file written by `fragtrack train-maskrcnn`",
+        )
+    _network(os.path.abspath(weights), stat.st_mtime_ns, stat.st_size, config.maskrcnn.threads)
+
+
+def frame_segmenter(
+    model: BackgroundModel, config: SegmentationConfig
+) -> Callable[[np.ndarray], list[dict[str, object]]] | None:
+    """The per-frame segmentation of ``config.method`` (``None``: background subtraction)."""
+    if config.method != "maskrcnn":
+        return None
+    from fragtrack.segmentation.maskrcnn import segment_frame_maskrcnn
+
+    check_segmentation(config)
+    weights = os.path.abspath(str(config.maskrcnn.weights))
+    stat = os.stat(weights)
+    network = _network(weights, stat.st_mtime_ns, stat.st_size, config.maskrcnn.threads)
+    return functools.partial(
+        segment_frame_maskrcnn,
+        model=model,
+        network=network,
+        segmentation=config,
+        config=config.maskrcnn,
+    )
 
 
 def skipped_problems(camera_id: str, skipped: Mapping[int, str]) -> list[str]:
@@ -367,6 +443,7 @@ def track_experiment(
     -------
     TrackingResult
     """
+    check_segmentation(config.segmentation)
     cam_a, cam_b = tracking_cameras(experiment)
     problems: list[str] = []
     tables = []
@@ -459,3 +536,42 @@ def load_detection_chunks(
         line for camera_id, lost in skipped.items() for line in skipped_problems(camera_id, lost)
     ]
     return concat_detections(tables), problems
+
+
+def maskrcnn_training_crops(
+    experiment: Experiment,
+    camera_id: str,
+    count: int,
+    config: SegmentationConfig,
+) -> tuple[list[Any], list[int]]:
+    """Training crops of one camera from up to ``count`` labelled frames, evenly spaced
+    (:mod:`fragtrack.io.annotations`); background model as for segmentation.
+
+    Returns
+    -------
+    crops : list of TrainingCrop
+        :func:`fragtrack.segmentation.maskrcnn.training_crops` of the frames.
+    frames : list of int
+        The frames used (none when the camera has no label images).
+    """
+    from fragtrack.segmentation.maskrcnn import training_crops
+
+    if count < 1:
+        raise InputError(f"is {count}", field="frames_per_camera", expected="≥ 1")
+    source = experiment.frames(camera_id)
+    labelled = {
+        n: path
+        for n, path in labelled_frames(experiment.folder, camera_id).items()
+        if n in set(experiment.frame_numbers)
+    }
+    if not labelled:
+        return [], []
+    numbers = list(labelled)
+    picks = sorted({numbers[int(i)] for i in np.linspace(0, len(numbers) - 1, count)})
+    model = background_model(experiment, camera_id, config)
+    crops = []
+    for number in picks:
+        frame = source.read(number)
+        labels = read_labels(labelled[number], frame.shape)
+        crops.extend(training_crops(frame, labels, model, config, config.maskrcnn))
+    return crops, picks

@@ -27,10 +27,12 @@ from fragtrack.config import (
 from fragtrack.errors import InputError
 from fragtrack.io.archive import Experiment
 from fragtrack.io.manifest import DigestMode, digest_frame_source, digest_value
+from fragtrack.io.maskrcnn_weights import file_digest
 from fragtrack.io.store import ArtifactStore
 from fragtrack.pipeline import (
     background_model,
     background_source,
+    check_segmentation,
     frame_chunks,
     load_background,
     save_background,
@@ -71,6 +73,22 @@ def background_stage(camera_id: str) -> str:
 def segmentation_config(settings: PipelineConfig) -> dict[str, Any]:
     """The settings the segmentation steps depend on (part of their cache keys)."""
     return {"segmentation": asdict(settings.segmentation)}
+
+
+def network_digest(settings: PipelineConfig) -> dict[str, str]:
+    """With method ``maskrcnn``, the weights file's digest (an input of every chunk, so that
+    retrained weights segment anew); nothing otherwise.
+
+    Raises
+    ------
+    ConfigError, InputError
+        The method needs weights that are not set or not there (:func:`check_segmentation`).
+    """
+    segmentation = settings.segmentation
+    if segmentation.method != "maskrcnn":
+        return {}
+    check_segmentation(segmentation)
+    return {"maskrcnn_weights": file_digest(str(segmentation.maskrcnn.weights))}
 
 
 def plan_chunks(experiment: Experiment, chunk_size: int) -> list[ChunkPlan]:

@@ -19,7 +19,7 @@ from fragtrack.config import PipelineConfig, config_to_dict, load_config
 from fragtrack.errors import FragtrackError
 from fragtrack.io.archive import discover_experiments, open_archive
 from fragtrack.io.store import ArtifactStore
-from fragtrack.pipeline import save_tracking, track_experiment
+from fragtrack.pipeline import check_segmentation, save_tracking, track_experiment
 from fragtrack.reconstruction import experiment_report, reconstruct_fragments
 
 NAME = "run"
@@ -34,6 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--in-process", action="store_true", help="run without Prefect, in this process"
     )
     parser.add_argument("--max-concurrent", type=int, help="experiments at once (Prefect)")
+    parser.add_argument(
+        "--maskrcnn",
+        type=Path,
+        metavar="WEIGHTS",
+        help="segment with the Mask R-CNN of this weights file (`fragtrack train-maskrcnn`)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -91,6 +97,16 @@ def run(args: argparse.Namespace) -> int:
                 config.orchestration, max_concurrent_experiments=args.max_concurrent
             ),
         )
+    if args.maskrcnn is not None:
+        segmentation = dataclasses.replace(
+            config.segmentation,
+            method="maskrcnn",
+            maskrcnn=dataclasses.replace(
+                config.segmentation.maskrcnn, weights=str(args.maskrcnn.resolve())
+            ),
+        )
+        config = dataclasses.replace(config, segmentation=segmentation)
+    check_segmentation(config.segmentation)  # a bad weights file stops here, not per experiment
     if args.in_process:
         failed = run_in_process(args.archive, ArtifactStore(args.store), config, quiet=args.quiet)
         for name, error in failed:

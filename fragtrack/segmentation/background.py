@@ -17,6 +17,7 @@ converted to floating point.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -282,16 +283,19 @@ def _subsample(values: np.ndarray) -> np.ndarray:
     return values
 
 
-def _measure_component(
+def measure_component(
     frame: np.ndarray,
     model: BackgroundModel,
     labels: np.ndarray,
     label: int,
     box: tuple[int, int, int, int],
     config: SegmentationConfig,
+    *,
+    split: bool = True,
 ) -> list[dict[str, object]]:
     """Detections (usually one) of the component ``label`` with bounding box ``(x, y, w, h)``;
-    none when it has fewer than ``min_pixels``."""
+    none when it has fewer than ``min_pixels``. ``split=False`` keeps the component one
+    detection (an instance's share of a component, :mod:`.maskrcnn`)."""
     height, width = frame.shape
     x0, y0, w, h = box
     rx0, ry0 = max(x0 - _ROI_PAD_PX, 0), max(y0 - _ROI_PAD_PX, 0)
@@ -332,6 +336,8 @@ def _measure_component(
         coverage[core] = 1.0
     else:
         coverage, pieces = np.where(inside, 1.0, 0.0), [region]
+    if not split:
+        pieces = [region]
     frame_roi = frame[ry0:ry1, rx0:rx1]
     rows = []
     for piece in pieces:
@@ -391,13 +397,13 @@ def segment_frame(
     mask = foreground_mask(frame, model, config)
     _, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
     rows = []
-    for label, box in _component_boxes(mask, labels):
+    for label, box in component_boxes(mask, labels):
         if box[2] * box[3] >= config.min_pixels:
-            rows.extend(_measure_component(frame, model, labels, label, box, config))
+            rows.extend(measure_component(frame, model, labels, label, box, config))
     return rows
 
 
-def _component_boxes(
+def component_boxes(
     mask: np.ndarray, labels: np.ndarray
 ) -> list[tuple[int, tuple[int, int, int, int]]]:
     """``(label, (x, y, w, h))`` of every 8-connected component, by label (raster order).
@@ -428,6 +434,7 @@ def segment_frames(
     camera_id: str,
     experiment_id: str,
     fps: float,
+    segment: Callable[[np.ndarray], list[dict[str, object]]] | None = None,
 ) -> pd.DataFrame:
     """Detect the fragments in a chunk of frames of one camera.
 
@@ -444,6 +451,10 @@ def segment_frames(
         Written into every row.
     fps : float
         Frame rate; ``t_s = frame / fps``.
+    segment : callable, optional
+        The detections (row mappings) of one frame; default :func:`segment_frame` with
+        ``background_model`` and ``config`` (:func:`fragtrack.segmentation.maskrcnn.
+        segment_frame_maskrcnn` lets the network decide the components).
 
     Returns
     -------
@@ -476,7 +487,11 @@ def segment_frames(
         raise InputError(f"is {fps}", field="fps", expected="a positive frame rate")
     records: list[dict[str, object]] = []
     for frame, number in zip(stack, numbers, strict=True):
-        for index, row in enumerate(segment_frame(frame, background_model, config)):
+        if segment is None:
+            found = segment_frame(frame, background_model, config)
+        else:
+            found = segment(frame)
+        for index, row in enumerate(found):
             row.update(
                 experiment_id=experiment_id,
                 camera_id=camera_id,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from fragtrack.segmentation.background import _component_boxes
+from fragtrack.segmentation.background import component_boxes
 
 
 def test_boxes_match_connected_components_with_stats():
@@ -21,8 +21,8 @@ def test_boxes_match_connected_components_with_stats():
     mask[90:95, 95:100] = 255
     mask |= (rng.random(mask.shape) < 0.01).astype(np.uint8) * 255  # scattered specks
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
-    boxes = _component_boxes(mask, labels)
+    boxes = component_boxes(mask, labels)
     assert [label for label, _ in boxes] == list(range(1, n))
     for label, box in boxes:
         assert box == tuple(int(s) for s in stats[label, :4]), label
-    assert _component_boxes(np.zeros_like(mask), np.zeros(mask.shape, np.int32)) == []
+    assert component_boxes(np.zeros_like(mask), np.zeros(mask.shape, np.int32)) == []

@@ -1,0 +1,199 @@
+"""Train the fragment Mask R-CNN on synthetic frames and score it against background subtraction.
+
+Training frames come from synthetic experiment plans (:mod:`fragtrack.synth`, 5 fragments,
+1024², 12-bit with sensor noise), rendered in memory: ``--train-plans`` plans cycling through
+the ``overlap``, ``shadow`` and ``clean`` scenarios, ``--frames`` evenly spaced frames of each
+camera. Crops and targets are those of :func:`fragtrack.segmentation.maskrcnn.training_crops`
+(the true instance masks of the renderer). Held-out plans (other seeds) of the ``overlap``,
+``shadow`` and ``clean`` scenarios are then segmented both ways, frame by frame, and every
+detection's contour is rasterized and matched to the true visible masks (Hungarian on IoU,
+a match needs IoU ≥ 0.5): precision, recall and mean IoU per scenario and method, for the
+fragments of ≥ 20 px visible area.
+
+Run: ``.venv/bin/python -m benchmarks.bench_maskrcnn --weights W.pt [--iterations N]
+[--train-plans P] [--test-plans Q] [--skip-train]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import cv2
+import numpy as np
+import pandas as pd
+import torch
+from scipy.optimize import linear_sum_assignment
+from tqdm import tqdm
+
+from fragtrack.config import MaskRCNNConfig, MaskRCNNTrainConfig, SegmentationConfig, SynthConfig
+from fragtrack.io.maskrcnn_weights import read_weights, write_weights
+from fragtrack.segmentation import build_background
+from fragtrack.segmentation.background import segment_frame
+from fragtrack.segmentation.contours import contour_from_flat
+from fragtrack.segmentation.maskrcnn import (
+    build_model,
+    network_from_weights,
+    segment_frame_maskrcnn,
+    train,
+    training_crops,
+    weights_of,
+)
+from fragtrack.synth.experiment import plan_experiment, render_background, render_frame
+
+_SCENARIOS = ("overlap", "shadow", "clean")
+_MIN_AREA_PX = 20
+_TRAIN_SEED = 50_000
+_TEST_SEED = 70_000
+
+
+def _frames(plan_frames: int, count: int, offset: int) -> list[int]:
+    step = plan_frames / count
+    return [int(step * i + offset % max(1, int(step))) for i in range(count)]
+
+
+def _views(seed: int, scenario: str, frames: int):  # type: ignore[no-untyped-def]
+    """(plan, camera_id, background model, [rendered frames])."""
+    plan = plan_experiment(
+        f"m{seed}", SynthConfig(fragments=5, frames=500, size_px=1024, scenario=scenario), seed
+    )
+    for camera in plan.rig.cameras:
+        background = np.stack([render_background(plan, camera.camera_id, i) for i in range(4)])
+        model = build_background(background, bit_depth=plan.config.bit_depth)
+        rendered = [render_frame(plan, camera.camera_id, f) for f in _frames(500, frames, seed)]
+        yield plan, camera.camera_id, model, rendered
+
+
+def build_crops(plans: int, frames: int, config: MaskRCNNConfig) -> tuple[list, dict]:
+    crops, counts = [], {s: 0 for s in _SCENARIOS}
+    for i in tqdm(range(plans), desc="training plans"):
+        scenario = _SCENARIOS[i % len(_SCENARIOS)]
+        for _, _, model, rendered in _views(_TRAIN_SEED + i, scenario, frames):
+            for r in rendered:
+                new = training_crops(r.image, r.mask, model, SegmentationConfig(), config)
+                counts[scenario] += len(new)
+                crops.extend(new)
+    return crops, counts
+
+
+def _raster(contour: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    out = np.zeros(shape, np.uint8)
+    if len(contour) >= 3:
+        cv2.fillPoly(out, [np.round(contour * 8).astype(np.int32)], 1, shift=3)
+    return out.astype(bool)
+
+
+def score_frame(rows: list[dict], truth: np.ndarray) -> tuple[int, int, int, list[float]]:
+    """(true positives, detections, true fragments, IoUs of the matches)."""
+    ids = [int(k) for k in np.unique(truth) if k > 0 and np.count_nonzero(truth == k) >= 20]
+    masks = [truth == k for k in ids]
+    shapes = [_raster(contour_from_flat(r["contour_uv_px"]), truth.shape) for r in rows]
+    # detections on fragments too small to count are neither right nor wrong
+    small = truth > 0
+    for k in ids:
+        small &= truth != k
+    kept = [s for s in shapes if not (s.any() and np.count_nonzero(s & small) > 0.5 * s.sum())]
+    if not ids or not kept:
+        return 0, len(kept), len(ids), []
+    iou = np.zeros((len(kept), len(ids)))
+    for i, s in enumerate(kept):
+        for j, m in enumerate(masks):
+            inter = np.count_nonzero(s & m)
+            if inter:
+                iou[i, j] = inter / np.count_nonzero(s | m)
+    r, c = linear_sum_assignment(-iou)
+    good = iou[r, c] >= 0.5
+    return int(good.sum()), len(kept), len(ids), list(iou[r, c][good])
+
+
+def evaluate(network, plans: int, frames: int, config: MaskRCNNConfig) -> pd.DataFrame:
+    segmentation = SegmentationConfig()
+    rows = []
+    for scenario in _SCENARIOS:
+        for i in tqdm(range(plans), desc=f"test {scenario}"):
+            for _, camera_id, model, rendered in _views(_TEST_SEED + i, scenario, frames):
+                for r in rendered:
+                    methods = {
+                        "background": segment_frame(r.image, model, segmentation),
+                        "maskrcnn": segment_frame_maskrcnn(
+                            r.image, model, network, segmentation, config
+                        ),
+                    }
+                    for method, found in methods.items():
+                        tp, n_det, n_true, ious = score_frame(found, r.mask)
+                        rows.append(
+                            {
+                                "scenario": scenario,
+                                "method": method,
+                                "camera_id": camera_id,
+                                "tp": tp,
+                                "detections": n_det,
+                                "fragments": n_true,
+                                "iou_sum": float(np.sum(ious)),
+                            }
+                        )
+    return pd.DataFrame(rows)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--weights", required=True)
+    parser.add_argument("--iterations", type=int, default=1500)
+    parser.add_argument("--train-plans", type=int, default=24)
+    parser.add_argument("--frames", type=int, default=8)
+    parser.add_argument("--test-plans", type=int, default=3)
+    parser.add_argument("--test-frames", type=int, default=10)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--skip-train", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    config = MaskRCNNConfig()
+    if not args.skip_train:
+        start = time.time()
+        crops, counts = build_crops(args.train_plans, args.frames, config)
+        print(
+            f"{len(crops)} crops ({counts}), {sum(len(c.masks) for c in crops)} instances, "
+            f"{time.time() - start:.0f} s"
+        )
+        train_config = MaskRCNNTrainConfig(iterations=args.iterations)
+        model = build_model(train_config.fpn_channels)
+        bar = tqdm(total=args.iterations, desc="training")
+        recent: list[float] = []
+
+        def progress(step: int, loss: float) -> None:
+            recent.append(loss)
+            bar.update(1)
+            if step % 25 == 0:
+                bar.set_postfix(loss=f"{np.mean(recent[-25:]):.3f}")
+
+        start = time.time()
+        losses = train(model, crops, train_config, progress=progress)
+        bar.close()
+        print(
+            f"trained {args.iterations} iterations in {time.time() - start:.0f} s; "
+            f"loss first 50 {np.mean(losses[:50]):.3f}, last 50 {np.mean(losses[-50:]):.3f}"
+        )
+        training = {
+            "source": "synthetic plans",
+            "plans": args.train_plans,
+            "seed_first": _TRAIN_SEED,
+            "frames_per_camera": args.frames,
+            "crops": len(crops),
+            "iterations": args.iterations,
+            "final_loss": float(np.mean(losses[-50:])),
+        }
+        write_weights(args.weights, weights_of(model, train_config.fpn_channels, training))
+    network = network_from_weights(read_weights(args.weights))
+    start = time.time()
+    table = evaluate(network, args.test_plans, args.test_frames, replace(config))
+    print(f"evaluated in {time.time() - start:.0f} s")
+    summary = table.groupby(["scenario", "method"]).sum(numeric_only=True)
+    summary["precision"] = summary.tp / summary.detections
+    summary["recall"] = summary.tp / summary.fragments
+    summary["mean_iou"] = summary.iou_sum / summary.tp
+    print(summary[["fragments", "detections", "tp", "precision", "recall", "mean_iou"]].round(4))
+
+
+if __name__ == "__main__":
+    main()
