@@ -80,6 +80,8 @@ class MaskRCNNConfig:
     """Crops per forward pass."""
     threads: int = 1
     """Torch threads per segmenting process (processes already run one per camera or core)."""
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    """Where the network runs: ``auto`` takes the GPU where torch sees one."""
 
 
 @dataclass(frozen=True)
@@ -95,6 +97,7 @@ class MaskRCNNTrainConfig:
     frames_per_camera: int = 40
     """Frames drawn (evenly spaced) from each camera of each training experiment."""
     threads: int = 2
+    device: Literal["auto", "cpu", "cuda"] = "auto"
 
 
 @dataclass(frozen=True)

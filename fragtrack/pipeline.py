@@ -151,15 +151,15 @@ def segment_chunk(
 
 
 @functools.lru_cache(maxsize=2)
-def _network(path: str, mtime_ns: int, size: int, threads: int) -> Any:
+def _network(path: str, mtime_ns: int, size: int, threads: int, device: str) -> Any:
     """The Mask R-CNN of a weights file, loaded once per process (and again if it changes)."""
     import torch
 
-    from fragtrack.segmentation.maskrcnn import network_from_weights
+    from fragtrack.segmentation.maskrcnn import network_from_weights, resolve_device
 
     torch.set_num_threads(threads)
     try:
-        return network_from_weights(read_weights(path))
+        return network_from_weights(read_weights(path)).to(resolve_device(device))
     except InputError as exc:
         if exc.path is None:
             raise InputError(
@@ -195,7 +195,9 @@ def check_segmentation(config: SegmentationConfig) -> None:
             field="segmentation.maskrcnn.weights",
             expected="a weights file written by `fragtrack train-maskrcnn`",
         )
-    _network(os.path.abspath(weights), stat.st_mtime_ns, stat.st_size, config.maskrcnn.threads)
+    settings = config.maskrcnn
+    path = os.path.abspath(weights)
+    _network(path, stat.st_mtime_ns, stat.st_size, settings.threads, settings.device)
 
 
 def frame_segmenter(
@@ -209,7 +211,8 @@ def frame_segmenter(
     check_segmentation(config)
     weights = os.path.abspath(str(config.maskrcnn.weights))
     stat = os.stat(weights)
-    network = _network(weights, stat.st_mtime_ns, stat.st_size, config.maskrcnn.threads)
+    settings = config.maskrcnn
+    network = _network(weights, stat.st_mtime_ns, stat.st_size, settings.threads, settings.device)
     return functools.partial(
         segment_frame_maskrcnn,
         model=model,

@@ -39,6 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frames-per-camera", type=int, default=defaults.frames_per_camera)
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--threads", type=int, default=defaults.threads, help="torch threads")
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default=defaults.device)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -51,6 +52,7 @@ def _train_config(args: argparse.Namespace) -> MaskRCNNTrainConfig:
         frames_per_camera=args.frames_per_camera,
         seed=args.seed,
         threads=args.threads,
+        device=args.device,
     )
     for name in ("iterations", "batch_size", "frames_per_camera", "threads"):
         if getattr(config, name) < 1:
@@ -122,6 +124,6 @@ def run(args: argparse.Namespace) -> int:
         "final_loss": tail,
         "seconds": time.perf_counter() - start,
     }
-    write_weights(args.out, weights_of(model, config.fpn_channels, training))
+    write_weights(args.out, weights_of(model.cpu(), config.fpn_channels, training))
     print(f"loss {np.mean(losses[: min(50, len(losses))]):.3f} → {tail:.3f}; weights: {args.out}")
     return 0

@@ -111,6 +111,17 @@ def build_model(fpn_channels: int = 64) -> MaskRCNN:
     return model
 
 
+def resolve_device(device: str) -> torch.device:
+    """``auto``: the GPU where torch sees one, else the CPU; ``cpu`` or ``cuda`` as named."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise InputError("is 'cuda' but torch sees no GPU", field="device", expected="auto or cpu")
+    if device not in ("cpu", "cuda"):
+        raise InputError(f"is {device!r}", field="device", expected="auto, cpu or cuda")
+    return torch.device(device)
+
+
 def background_level(model: BackgroundModel) -> float:
     """The background's median value (DN): the scale of the network's input channels."""
     level = float(np.median(model.background[::4, ::4]))
@@ -318,12 +329,17 @@ def train(
         return 0.5 * (1.0 + math.cos(math.pi * decay))
 
     schedule = torch.optim.lr_scheduler.LambdaLR(optimizer, rate)
+    device = resolve_device(config.device)
+    model.to(device)
     model.train()
     losses = []
     for step in range(config.iterations):
         batch = [crops[int(i)] for i in rng.integers(len(crops), size=config.batch_size)]
         images, targets = zip(*(_augment(c, rng) for c in batch), strict=True)
-        loss_parts = model(list(images), list(targets))
+        loss_parts = model(
+            [image.to(device) for image in images],
+            [{key: value.to(device) for key, value in t.items()} for t in targets],
+        )
         loss = sum(loss_parts.values())
         optimizer.zero_grad()
         loss.backward()
@@ -360,9 +376,11 @@ def predict(
     model.eval()
     if not images:
         return []
-    outputs = model(list(images))
+    device = next(model.parameters()).device
+    outputs = model([image.to(device) for image in images])
     found = []
     for out in outputs:
+        out = {key: value.cpu() for key, value in out.items()}
         keep = out["scores"] >= score_threshold
         found.append(
             [

@@ -196,3 +196,15 @@ def test_bad_weights_files_are_refused_with_the_file_and_field(tmp_path, trained
     wrong = type(weights)(weights.architecture, 32, weights.state_dict, {})
     with pytest.raises(InputError, match="state_dict"):
         network_from_weights(wrong)
+
+
+def test_device_names_are_checked():
+    from fragtrack.segmentation.maskrcnn import resolve_device
+
+    assert resolve_device("cpu").type == "cpu"
+    assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
+    with pytest.raises(InputError, match="device"):
+        resolve_device("tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(InputError, match="no GPU"):
+            resolve_device("cuda")
