@@ -104,3 +104,19 @@ def test_new_weights_change_the_segmentation_cache_key(weights, tmp_path):
     retrained = dataclasses.replace(read_weights(copy), training={"iterations": 7})
     write_weights(copy, retrained)
     assert network_digest(settings) != first
+
+
+@pytest.mark.xdist_group("prefect")
+def test_run_on_prefect_with_the_network_equals_the_in_process_run(
+    archive, weights, tmp_path, prefect_server
+):
+    """Chunks segment in the run's process pool there: each worker loads the network."""
+    import pandas as pd
+
+    here, there = tmp_path / "here", tmp_path / "there"
+    common = [str(archive), "--maskrcnn", str(weights), "--quiet"]
+    assert main(["run", *common, "--store", str(here), "--in-process"]) == 0
+    assert main(["run", *common, "--store", str(there)]) == 0
+    a = read_table(here / "exp-000" / "detections.parquet", DETECTIONS)
+    b = read_table(there / "exp-000" / "detections.parquet", DETECTIONS)
+    pd.testing.assert_frame_equal(a, b)
