@@ -47,6 +47,15 @@ def test_training_writes_a_weights_file_that_names_its_data(weights):
     assert read.training["iterations"] == 6 and read.training["crops"] > 0
 
 
+def test_training_can_start_from_earlier_weights(archive, weights, tmp_path):
+    out = tmp_path / "tuned.pt"
+    args = ["train-maskrcnn", str(archive), "--out", str(out), "--init", str(weights)]
+    assert main([*args, "--iterations", "2", "--frames-per-camera", "1", "--quiet"]) == 0
+    tuned = read_weights(out)
+    assert read_weights(weights).digest in tuned.training["initial_weights"]
+    assert tuned.fpn_channels == read_weights(weights).fpn_channels
+
+
 def test_training_without_labels_is_a_clear_error(archive, tmp_path, capsys):
     bare = tmp_path / "bare"
     shutil.copytree(archive, bare)

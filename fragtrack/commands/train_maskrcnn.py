@@ -21,7 +21,7 @@ from tqdm import tqdm
 from fragtrack.config import MaskRCNNTrainConfig, PipelineConfig, load_config
 from fragtrack.errors import FragtrackError, InputError
 from fragtrack.io.archive import discover_experiments, open_experiment
-from fragtrack.io.maskrcnn_weights import write_weights
+from fragtrack.io.maskrcnn_weights import read_weights, write_weights
 from fragtrack.pipeline import maskrcnn_training_crops
 
 NAME = "train-maskrcnn"
@@ -33,6 +33,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("archives", nargs="+", help="archive or experiment folders")
     parser.add_argument("--out", type=Path, required=True, help="weights file to write (.pt)")
     parser.add_argument("--config", type=Path, help="YAML of the run settings (segmentation)")
+    parser.add_argument(
+        "--init",
+        type=Path,
+        metavar="WEIGHTS",
+        help="start from these weights (fine-tune, e.g. synthetic-trained on your own labels)",
+    )
     parser.add_argument("--iterations", type=int, default=defaults.iterations)
     parser.add_argument("--batch-size", type=int, default=defaults.batch_size)
     parser.add_argument("--learning-rate", type=float, default=defaults.learning_rate)
@@ -67,10 +73,16 @@ def _train_config(args: argparse.Namespace) -> MaskRCNNTrainConfig:
 def run(args: argparse.Namespace) -> int:
     import torch
 
-    from fragtrack.segmentation.maskrcnn import build_model, train, weights_of
+    from fragtrack.segmentation.maskrcnn import (
+        build_model,
+        network_from_weights,
+        train,
+        weights_of,
+    )
 
     settings = load_config(args.config) if args.config else PipelineConfig()
     config = _train_config(args)
+    start_from = read_weights(args.init) if args.init is not None else None
     torch.set_num_threads(config.threads)
     folders = [folder for archive in args.archives for folder in discover_experiments(archive)]
     crops: list = []
@@ -100,7 +112,12 @@ def run(args: argparse.Namespace) -> int:
         )
     instances = sum(len(c.masks) for c in crops)
     print(f"{len(crops)} crops with {instances} fragments from {len(used)} experiments")
-    model = build_model(config.fpn_channels)
+    if start_from is not None:
+        model = network_from_weights(start_from)
+        fpn_channels = start_from.fpn_channels
+    else:
+        model = build_model(config.fpn_channels)
+        fpn_channels = config.fpn_channels
     start = time.perf_counter()
     with tqdm(total=config.iterations, desc="training", file=sys.stderr, disable=args.quiet) as bar:
         recent: list[float] = []
@@ -114,6 +131,7 @@ def run(args: argparse.Namespace) -> int:
         losses = train(model, crops, config, progress=progress)
     tail = float(np.mean(losses[-min(50, len(losses)) :]))
     training = {
+        "initial_weights": f"{args.init} (sha256 {start_from.digest})" if start_from else "none",
         "experiments": ", ".join(used),
         "crops": len(crops),
         "instances": instances,
@@ -124,6 +142,6 @@ def run(args: argparse.Namespace) -> int:
         "final_loss": tail,
         "seconds": time.perf_counter() - start,
     }
-    write_weights(args.out, weights_of(model.cpu(), config.fpn_channels, training))
+    write_weights(args.out, weights_of(model.cpu(), fpn_channels, training))
     print(f"loss {np.mean(losses[: min(50, len(losses))]):.3f} → {tail:.3f}; weights: {args.out}")
     return 0
