@@ -6,7 +6,7 @@
 #   FRAGTRACK_ARCHIVE=/data/archive FRAGTRACK_STORE=s3://results/fragtrack \
 #   FRAGTRACK_PROJECT_DIR=$PWD FRAGTRACK_S3_ENDPOINT=http://minio:9000 \
 #     prefect --no-prompt deploy --all --prefect-file deploy.yaml
-#   prefect worker start --pool fragtrack-process
+#   OPENBLAS_NUM_THREADS=1 prefect worker start --pool fragtrack-process
 #
 # The four FRAGTRACK_* variables are read at deploy time (set all four; the endpoint may be
 # an empty string for AWS itself) and become parameters, pull steps and job variables.
@@ -15,6 +15,10 @@
 # on one machine; fragtrack-docker runs them in the CPU worker image; fragtrack-kubernetes in
 # the GPU image (Mask R-CNN segmentation). The store URL must be reachable from every worker:
 # a shared folder or S3 (endpoint in FRAGTRACK_S3_ENDPOINT); the archive is a mounted folder.
+# OPENBLAS_NUM_THREADS=1: tasks run in threads and chunk processes, one core each; BLAS threads
+# on top of them made runs up to 4x slower at random (benchmarks/RESULTS.md, orchestration).
+# The process pool inherits the worker's environment: start that worker with it set too.
+# Mask R-CNN segmentation needs its weights file in the run's config (docs/maskrcnn.md).
 name: fragtrack
 prefect-version: ">=3.1,<4"
 
@@ -86,6 +90,7 @@ deployments:
         image_pull_policy: IfNotPresent
         env:
           FRAGTRACK_S3_ENDPOINT: "{{ $FRAGTRACK_S3_ENDPOINT }}"
+          OPENBLAS_NUM_THREADS: "1"
 
   - name: archive-kubernetes-gpu
     description: The archive flow on Kubernetes in the GPU image (Mask R-CNN segmentation).
@@ -100,3 +105,4 @@ deployments:
         image_pull_policy: IfNotPresent
         env:
           FRAGTRACK_S3_ENDPOINT: "{{ $FRAGTRACK_S3_ENDPOINT }}"
+          OPENBLAS_NUM_THREADS: "1"

@@ -41,7 +41,8 @@ USER 10001:10001
 ENV HOME=/home/fragtrack \
     PREFECT_HOME=/home/fragtrack/.prefect \
     DO_NOT_TRACK=1 \
-    PREFECT_SERVER_ANALYTICS_ENABLED=false
+    PREFECT_SERVER_ANALYTICS_ENABLED=false \
+    OPENBLAS_NUM_THREADS=1
 
 # As a flow-run image (docker/kubernetes pools) Prefect supplies the command; run on its own,
 # the image is a process worker.

@@ -176,7 +176,12 @@ DETECTIONS = TableSchema(
         ("contrast", "float64", "mean frame − background over the component (DN; < 0 darker)"),
         ("touches_border", "bool", "the component touches the image border"),
         ("method", "string", "background | maskrcnn"),
-        ("score", "float64", "detection confidence: |contrast| / noise sigma for 'background'"),
+        (
+            "score",
+            "float64",
+            "detection confidence: |contrast| / noise sigma for 'background', the network's "
+            "instance score (0–1) for 'maskrcnn'",
+        ),
         (
             "contour_uv_px",
             "object",

@@ -185,7 +185,8 @@ def test_deploy_yaml_on_a_real_server(deployed):
     for deployment in (docker, kubernetes):
         assert deployment.parameters == archive_parameters
         assert deployment.job_variables["env"] == {
-            "FRAGTRACK_S3_ENDPOINT": "http://minio.local:9000"
+            "FRAGTRACK_S3_ENDPOINT": "http://minio.local:9000",
+            "OPENBLAS_NUM_THREADS": "1",
         }
         assert deployment.pull_steps == [
             {"prefect.deployments.steps.set_working_directory": {"directory": "/opt/fragtrack"}}
