@@ -10,15 +10,17 @@ detection's contour is rasterized and matched to the true visible masks (Hungari
 a match needs IoU ≥ 0.5): precision, recall and mean IoU per scenario and method, for the
 fragments of ≥ 20 px visible area.
 
-Run: ``.venv/bin/python -m benchmarks.bench_maskrcnn --weights W.pt [--iterations N]
-[--train-plans P] [--test-plans Q] [--skip-train]``.
+Run: ``.venv/bin/python -m benchmarks.bench_maskrcnn [--weights W.pt] [--iterations N]
+[--train-plans P] [--test-plans Q] [--skip-train] [--init W0.pt --train-seed S]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -65,11 +67,13 @@ def _views(seed: int, scenario: str, frames: int):  # type: ignore[no-untyped-de
         yield plan, camera.camera_id, model, rendered
 
 
-def build_crops(plans: int, frames: int, config: MaskRCNNConfig) -> tuple[list, dict]:
+def build_crops(
+    plans: int, frames: int, config: MaskRCNNConfig, first_seed: int = _TRAIN_SEED
+) -> tuple[list, dict]:
     crops, counts = [], {s: 0 for s in _SCENARIOS}
     for i in tqdm(range(plans), desc="training plans"):
         scenario = _SCENARIOS[i % len(_SCENARIOS)]
-        for _, _, model, rendered in _views(_TRAIN_SEED + i, scenario, frames):
+        for _, _, model, rendered in _views(first_seed + i, scenario, frames):
             for r in rendered:
                 new = training_crops(r.image, r.mask, model, SegmentationConfig(), config)
                 counts[scenario] += len(new)
@@ -107,10 +111,12 @@ def score_frame(rows: list[dict], truth: np.ndarray) -> tuple[int, int, int, lis
     return int(good.sum()), len(kept), len(ids), list(iou[r, c][good])
 
 
-def evaluate(network, plans: int, frames: int, config: MaskRCNNConfig) -> pd.DataFrame:
+def evaluate(
+    network, plans: int, frames: int, config: MaskRCNNConfig, scenarios: tuple[str, ...]
+) -> pd.DataFrame:
     segmentation = SegmentationConfig()
     rows = []
-    for scenario in _SCENARIOS:
+    for scenario in scenarios:
         for i in tqdm(range(plans), desc=f"test {scenario}"):
             for _, camera_id, model, rendered in _views(_TEST_SEED + i, scenario, frames):
                 for r in rendered:
@@ -136,9 +142,13 @@ def evaluate(network, plans: int, frames: int, config: MaskRCNNConfig) -> pd.Dat
     return pd.DataFrame(rows)
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--weights", required=True)
+    parser.add_argument(
+        "--weights",
+        default=str(Path(tempfile.gettempdir()) / "fragtrack-bench-maskrcnn.pt"),
+        help="weights file to write (or to read with --skip-train)",
+    )
     parser.add_argument("--iterations", type=int, default=1500)
     parser.add_argument("--train-plans", type=int, default=24)
     parser.add_argument("--frames", type=int, default=8)
@@ -146,18 +156,31 @@ def main() -> None:
     parser.add_argument("--test-frames", type=int, default=10)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--skip-train", action="store_true")
-    args = parser.parse_args()
+    parser.add_argument("--init", help="continue training these weights")
+    parser.add_argument("--learning-rate", type=float, default=MaskRCNNTrainConfig().learning_rate)
+    parser.add_argument("--train-seed", type=int, default=_TRAIN_SEED)
+    parser.add_argument("--score", type=float, default=MaskRCNNConfig().score)
+    parser.add_argument("--scenarios", default=",".join(_SCENARIOS))
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    config = MaskRCNNConfig()
+    config = replace(MaskRCNNConfig(), score=args.score)
     if not args.skip_train:
         start = time.time()
-        crops, counts = build_crops(args.train_plans, args.frames, config)
+        if args.train_seed + args.train_plans > _TEST_SEED:
+            parser.error("training seeds would reach the test seeds")
+        crops, counts = build_crops(args.train_plans, args.frames, config, args.train_seed)
         print(
             f"{len(crops)} crops ({counts}), {sum(len(c.masks) for c in crops)} instances, "
             f"{time.time() - start:.0f} s"
         )
-        train_config = MaskRCNNTrainConfig(iterations=args.iterations)
-        model = build_model(train_config.fpn_channels)
+        train_config = MaskRCNNTrainConfig(
+            iterations=args.iterations, learning_rate=args.learning_rate
+        )
+        if args.init:
+            earlier = read_weights(args.init)
+            model = network_from_weights(earlier)
+        else:
+            model = build_model(train_config.fpn_channels)
         bar = tqdm(total=args.iterations, desc="training")
         recent: list[float] = []
 
@@ -176,8 +199,9 @@ def main() -> None:
         )
         training = {
             "source": "synthetic plans",
+            "initial_weights": f"{args.init} (sha256 {earlier.digest})" if args.init else "none",
             "plans": args.train_plans,
-            "seed_first": _TRAIN_SEED,
+            "seed_first": args.train_seed,
             "frames_per_camera": args.frames,
             "crops": len(crops),
             "iterations": args.iterations,
@@ -186,14 +210,16 @@ def main() -> None:
         write_weights(args.weights, weights_of(model, train_config.fpn_channels, training))
     network = network_from_weights(read_weights(args.weights))
     start = time.time()
-    table = evaluate(network, args.test_plans, args.test_frames, replace(config))
+    scenarios = tuple(args.scenarios.split(","))
+    table = evaluate(network, args.test_plans, args.test_frames, config, scenarios)
     print(f"evaluated in {time.time() - start:.0f} s")
     summary = table.groupby(["scenario", "method"]).sum(numeric_only=True)
     summary["precision"] = summary.tp / summary.detections
     summary["recall"] = summary.tp / summary.fragments
     summary["mean_iou"] = summary.iou_sum / summary.tp
     print(summary[["fragments", "detections", "tp", "precision", "recall", "mean_iou"]].round(4))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
