@@ -16,8 +16,9 @@ from __future__ import annotations
 import functools
 import multiprocessing
 import os
+import queue
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Any
 
@@ -294,11 +295,25 @@ def _summarize(
 
 
 def _segment_in_child(
-    folder: str, camera_id: str, config: SegmentationConfig, chunk_size: int
+    folder: str,
+    camera_id: str,
+    config: SegmentationConfig,
+    chunk_size: int,
+    frames_done: Any = None,
 ) -> tuple[pd.DataFrame, list[str]]:
-    """Worker of :func:`_segment_cameras`: reopen the experiment and segment one camera."""
+    """Worker of :func:`_segment_cameras`: reopen the experiment and segment one camera,
+    putting the frames of every finished chunk on the ``frames_done`` queue (if any)."""
     experiment = open_experiment(folder)
-    return segment_camera(experiment, camera_id, config, chunk_size=chunk_size)
+    report = frames_done.put if frames_done is not None else None
+    return segment_camera(experiment, camera_id, config, chunk_size=chunk_size, progress=report)
+
+
+def _drain(frames_done: Any, progress: Progress) -> None:
+    while True:
+        try:
+            progress(frames_done.get_nowait())
+        except queue.Empty:
+            return
 
 
 def _segment_cameras(
@@ -326,7 +341,11 @@ def _segment_cameras(
     # spawn, not fork: the caller may run threads (a Prefect worker), and a forked child of a
     # threaded process can deadlock on a lock held by another thread.
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool:
+    with (
+        context.Manager() as manager,
+        ProcessPoolExecutor(max_workers=processes, mp_context=context) as pool,
+    ):
+        frames_done = manager.Queue() if progress is not None else None
         futures = [
             pool.submit(
                 _segment_in_child,
@@ -334,15 +353,16 @@ def _segment_cameras(
                 camera_id,
                 config.segmentation,
                 chunk_size,
+                frames_done,
             )
             for camera_id in camera_ids
         ]
-        results = []
-        for future in futures:
-            results.append(future.result())
+        pending = set(futures)
+        while pending:  # the children's chunks reach the progress bar as they finish
+            _, pending = wait(pending, timeout=0.25)
             if progress is not None:
-                progress(len(experiment.frame_numbers))
-    return results
+                _drain(frames_done, progress)
+        return [future.result() for future in futures]
 
 
 def tracking_cameras(experiment: Experiment) -> tuple[Camera, Camera]:
@@ -439,8 +459,8 @@ def track_experiment(
     chunk_size : int
         Frames per segmentation call.
     progress : callable, optional
-        Receives the number of frames segmented, per chunk and camera (per camera when the
-        cameras are segmented in child processes, ``segmentation.camera_processes`` > 1).
+        Receives the number of frames segmented, per chunk and camera (also when the cameras
+        are segmented in child processes, ``segmentation.camera_processes`` > 1).
 
     Returns
     -------
