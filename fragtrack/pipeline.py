@@ -365,6 +365,52 @@ def _segment_cameras(
         return [future.result() for future in futures]
 
 
+def partial_detections(
+    detections: pd.DataFrame, contact_px: float = 1.5
+) -> set[tuple[str, int, int]]:
+    """``(camera_id, frame, detection_id)`` of the Mask R-CNN instances that touch another
+    instance of their frame: fragments that overlap in the view, where at least one is seen
+    only in part, so its silhouette centroid is not its projection."""
+    from fragtrack.segmentation.contours import contour_from_flat
+    from fragtrack.shape.reconstruct import in_contact
+
+    found: set[tuple[str, int, int]] = set()
+    if not len(detections):
+        return found
+    split = detections[detections["method"] == "maskrcnn"]
+    for (camera_id, frame), group in split.groupby(["camera_id", "frame"]):
+        if len(group) < 2:
+            continue
+        contours = [contour_from_flat(c) for c in group["contour_uv_px"]]
+        ids = group["detection_id"].to_numpy()
+        for i in range(len(group)):
+            for j in range(i + 1, len(group)):
+                if in_contact(contours[i], contours[j], contact_px):
+                    found.update(
+                        {(camera_id, int(frame), int(ids[i])), (camera_id, int(frame), int(ids[j]))}
+                    )
+    return found
+
+
+def partial_points(
+    points: pd.DataFrame, partial: set[tuple[str, int, int]], cam_a: Camera, cam_b: Camera
+) -> np.ndarray | None:
+    """Per point: one of its detections is in ``partial`` (``None`` when nothing is)."""
+    if not partial:
+        return None
+    frames = points["frame"].to_numpy()
+    a = points["detection_id_a"].to_numpy()
+    b = points["detection_id_b"].to_numpy()
+    return np.array(
+        [
+            (cam_a.camera_id, int(f), int(i)) in partial
+            or (cam_b.camera_id, int(f), int(j)) in partial
+            for f, i, j in zip(frames, a, b, strict=True)
+        ],
+        dtype=bool,
+    )
+
+
 def tracking_cameras(experiment: Experiment) -> tuple[Camera, Camera]:
     """The two cameras the experiment is tracked with (the first two of its rig)."""
     if experiment.rig is None or len(experiment.rig.cameras) < 2:
@@ -419,6 +465,7 @@ def track_detections(
             fps=experiment.fps,
             gravity_mm_s2=np.asarray(gravity, dtype=np.float64),
             experiment_id=experiment.experiment_id,
+            partial=partial_points(points, partial_detections(detections), cam_a, cam_b),
         )
     else:
         tracks = empty(TRACKS)

@@ -317,6 +317,7 @@ def track_points(
     fps: float,
     gravity_mm_s2: np.ndarray | tuple[float, float, float] | None = None,
     experiment_id: str | None = None,
+    partial: np.ndarray | None = None,
 ) -> pd.DataFrame:
     """Track the triangulated points of one experiment.
 
@@ -334,6 +335,10 @@ def track_points(
         Gravity in the rig frame; default ``config.gravity_mm_s2``.
     experiment_id : str, optional
         Default: the points' experiment id.
+    partial : (N,) bool ndarray, optional
+        Per row of ``points``: one of its detections is only part of a silhouette (an
+        instance split from overlapping fragments, :func:`fragtrack.pipeline.
+        partial_detections`). Such points are treated like those of merged blobs.
 
     Returns
     -------
@@ -350,6 +355,10 @@ def track_points(
         )
     if not fps > 0:
         raise InputError(f"is {fps}", field="fps", expected="a positive frame rate")
+    if partial is not None and len(partial) != len(points):
+        raise InputError(
+            f"has {len(partial)} rows", field="partial", expected=f"one per point ({len(points)})"
+        )
     if experiment_id is None:
         ids = points["experiment_id"].unique() if len(points) else []
         experiment_id = str(ids[0]) if len(ids) else ""
@@ -357,8 +366,11 @@ def track_points(
     if sigma is None:
         sigma = estimate_measurement_sigma(points, floor_mm=config.min_measurement_sigma_mm)
     tracker = Tracker(config, np.asarray(gravity, dtype=np.float64), sigma)
-    good = points[(points["status"] == "ok") & np.isfinite(points["x_mm"])]
+    usable = ((points["status"] == "ok") & np.isfinite(points["x_mm"])).to_numpy()
+    good = points[usable]
     whole = unmerged(good)
+    if partial is not None:
+        whole &= ~np.asarray(partial, dtype=bool)[usable]
     if config.merged_points == "skip":
         good = good[whole]
     else:

@@ -208,3 +208,38 @@ def test_device_names_are_checked():
     if not torch.cuda.is_available():
         with pytest.raises(InputError, match="no GPU"):
             resolve_device("cuda")
+
+
+def test_instances_that_touch_are_partial_and_their_points_weak():
+    import pandas as pd
+
+    from fragtrack.pipeline import partial_detections
+
+    def square(u0, v0, size=10.0):
+        return [u0, v0, u0 + size, v0, u0 + size, v0 + size, u0, v0 + size]
+
+    rows = [  # frame 3 of cam0: two touching instances, one apart; a touching background row
+        ("cam0", 3, 0, "maskrcnn", square(0, 0)),
+        ("cam0", 3, 1, "maskrcnn", square(10.5, 0)),
+        ("cam0", 3, 2, "maskrcnn", square(40, 40)),
+        ("cam1", 3, 0, "background", square(0, 0)),
+        ("cam1", 3, 1, "maskrcnn", square(10.5, 0)),
+    ]
+    detections = pd.DataFrame(
+        rows, columns=["camera_id", "frame", "detection_id", "method", "contour_uv_px"]
+    )
+    assert partial_detections(detections) == {("cam0", 3, 0), ("cam0", 3, 1)}
+    assert partial_detections(detections.iloc[:0]) == set()
+
+
+def test_track_points_checks_the_partial_flags():
+    import pandas as pd
+
+    from fragtrack.config import TrackingConfig
+    from fragtrack.tracking import track_points
+
+    points = pd.DataFrame({"experiment_id": ["e"], "status": ["ok"], "x_mm": [0.0]})
+    with pytest.raises(InputError, match="partial"):
+        track_points(
+            points, TrackingConfig(), fps=100.0, gravity_mm_s2=(0, 9810, 0), partial=[True, False]
+        )
