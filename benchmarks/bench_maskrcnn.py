@@ -29,6 +29,7 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from tqdm import tqdm
 
+from fragtrack.commands.train_maskrcnn import loss_reporter
 from fragtrack.config import MaskRCNNConfig, MaskRCNNTrainConfig, SegmentationConfig, SynthConfig
 from fragtrack.io.maskrcnn_weights import read_weights, write_weights
 from fragtrack.segmentation import build_background
@@ -181,18 +182,9 @@ def main(argv: list[str] | None = None) -> int:
             model = network_from_weights(earlier)
         else:
             model = build_model(train_config.fpn_channels)
-        bar = tqdm(total=args.iterations, desc="training")
-        recent: list[float] = []
-
-        def progress(step: int, loss: float) -> None:
-            recent.append(loss)
-            bar.update(1)
-            if step % 25 == 0:
-                bar.set_postfix(loss=f"{np.mean(recent[-25:]):.3f}")
-
         start = time.time()
-        losses = train(model, crops, train_config, progress=progress)
-        bar.close()
+        with tqdm(total=args.iterations, desc="training") as bar:
+            losses = train(model, crops, train_config, progress=loss_reporter(bar))
         print(
             f"trained {args.iterations} iterations in {time.time() - start:.0f} s; "
             f"loss first 50 {np.mean(losses[:50]):.3f}, last 50 {np.mean(losses[-50:]):.3f}"

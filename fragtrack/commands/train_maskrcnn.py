@@ -13,6 +13,7 @@ import argparse
 import dataclasses
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +48,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=defaults.threads, help="torch threads")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default=defaults.device)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def loss_reporter(bar: tqdm, every: int = 20) -> Callable[[int, float], None]:
+    """A training progress callback: advances ``bar`` and shows the mean loss of the last
+    ``every`` iterations."""
+    recent: list[float] = []
+
+    def progress(step: int, loss: float) -> None:
+        recent.append(loss)
+        bar.update(1)
+        if step % every == 0:
+            bar.set_postfix(loss=f"{np.mean(recent[-every:]):.3f}")
+
+    return progress
 
 
 def _train_config(args: argparse.Namespace) -> MaskRCNNTrainConfig:
@@ -120,15 +135,7 @@ def run(args: argparse.Namespace) -> int:
         fpn_channels = config.fpn_channels
     start = time.perf_counter()
     with tqdm(total=config.iterations, desc="training", file=sys.stderr, disable=args.quiet) as bar:
-        recent: list[float] = []
-
-        def progress(step: int, loss: float) -> None:
-            recent.append(loss)
-            bar.update(1)
-            if step % 20 == 0:
-                bar.set_postfix(loss=f"{np.mean(recent[-20:]):.3f}")
-
-        losses = train(model, crops, config, progress=progress)
+        losses = train(model, crops, config, progress=loss_reporter(bar))
     tail = float(np.mean(losses[-min(50, len(losses)) :]))
     training = {
         "initial_weights": f"{args.init} (sha256 {start_from.digest})" if start_from else "none",

@@ -328,7 +328,7 @@ def measure_component(
     level = float(np.median(core_values)) if len(core_values) else float(diff[inside].max())
     if level > 0:
         coverage = np.where(region, diff / level, 0.0)
-        pieces = _pieces(coverage, region, inside, config)
+        pieces = _pieces(coverage, region, inside, config) if split else [region]
         # Area and centroid are the moments of the coverage estimate: the core counts as
         # covered, the rim and the ring with their unclipped difference / level (zero-mean
         # noise stays unbiased). Exact for a silhouette of uniform contrast, where the
@@ -336,8 +336,6 @@ def measure_component(
         coverage[core] = 1.0
     else:
         coverage, pieces = np.where(inside, 1.0, 0.0), [region]
-    if not split:
-        pieces = [region]
     frame_roi = frame[ry0:ry1, rx0:rx1]
     rows = []
     for piece in pieces:
