@@ -246,6 +246,51 @@ class OrchestrationConfig:
 
 
 @dataclass(frozen=True)
+class SfmConfig:
+    """Settings of Structure-from-Motion for rotating fragments (:mod:`fragtrack.shape.sfm`,
+    :mod:`fragtrack.shape.carving`, :mod:`fragtrack.shape.rotating`)."""
+
+    mode: Literal["auto", "off"] = "auto"
+    """``auto``: a fragment whose silhouettes change as it turns (``spin_evidence``) is
+    reconstructed by SfM from one camera, and falls back to the two-view hull when SfM fails;
+    ``off``: the two-view hull only."""
+    spin_evidence: float = 0.15
+    """Turning is evident when, in either camera, the depth-scaled silhouette area spreads
+    (10th to 90th percentile) by more than this fraction of its median. A fragment that does
+    not rotate changes it by ≤ 5 % along its track (the perspective change, measured)."""
+    views: int = 48
+    """Frames of the track given to SfM, evenly spaced among the usable ones."""
+    min_registered: int = 12
+    """Fewest registered views that make a reconstruction."""
+    pad_px: int = 8
+    """Backdrop kept around the silhouette in each crop."""
+    min_crop_px: int = 240
+    """A crop smaller than this (longer side) is resampled up to it for SfM: a small
+    fragment gives SIFT too few features at its own size."""
+    feature_margin_px: int = 3
+    """Features are taken this far inside the outline (none straddles the static backdrop)."""
+    max_features: int = 4000
+    peak_threshold: float = 0.004
+    """SIFT's contrast threshold (COLMAP's default 0.0067 finds too few on a small fragment)."""
+    match_overlap: int = 8
+    """Sequential matching: each view against the next this many (and at doubling steps)."""
+    max_homography_ratio: float = 0.99
+    """Two views count as a homography (no baseline) only when it explains this share of
+    their essential matrix's inliers (COLMAP's 0.8 drops most pairs of a small fragment)."""
+    mapper: Literal["incremental", "global"] = "global"
+    """COLMAP's incremental mapper, or the global one (GLOMAP: rotation averaging, then
+    positions)."""
+    init_min_angle_deg: float = 8.0
+    """Smallest triangulation angle of SfM's first pair (incremental)."""
+    voxels: int = 96
+    """Carving grid cells along the longest side of the object's box."""
+    max_reprojection_px: float = 1.5
+    """A reconstruction whose mean reprojection error exceeds this is rejected."""
+    threads: int = 1
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class ShapeConfig:
     """Settings of the two-view visual hull and its volume (:mod:`fragtrack.shape`)."""
 
@@ -287,6 +332,8 @@ class ShapeConfig:
     removes part of the drift the first hull inherits from the silhouette track)."""
     centre_relaxation: float = 2.0
     """Step factor of those rounds (1 converges slowly; 4 oscillated on measured tracks)."""
+    sfm: SfmConfig = field(default_factory=SfmConfig)
+    """Rotating fragments: Structure-from-Motion from one camera."""
 
 
 @dataclass(frozen=True)

@@ -26,15 +26,28 @@ import numpy as np
 import pandas as pd
 
 from fragtrack.config import PipelineConfig
-from fragtrack.errors import InputError
+from fragtrack.errors import FrameReadError, GeometryError, InputError
 from fragtrack.io.archive import Experiment
 from fragtrack.io.meshes import mesh_to_glb
 from fragtrack.io.store import ArtifactStore
-from fragtrack.motion import kinetic_energy_j
+from fragtrack.motion import kinetic_energy_j, smooth_tracks
+from fragtrack.records import Camera
 from fragtrack.schema import DETECTIONS, FRAGMENTS, POINTS, TRACKS, from_records
 from fragtrack.shape.centre import registered_centres
 from fragtrack.shape.prior import ShapePrior, shipped_prior
-from fragtrack.shape.reconstruct import failed_row, fragment_inputs, reconstruct_fragment
+from fragtrack.shape.reconstruct import (
+    FragmentInputs,
+    failed_row,
+    fragment_inputs,
+    reconstruct_fragment,
+)
+from fragtrack.shape.rotating import (
+    RotatingResult,
+    reconstruct_rotating,
+    rotating_row,
+    sfm_centre_rows,
+    spin_evidence,
+)
 
 log = logging.getLogger(__name__)
 
@@ -87,35 +100,58 @@ def reconstruct_one(
         inputs = fragment_inputs(
             track_id, tables.tracks, tables.detections, tables.points, tuple(cameras)
         )
-        row, mesh = reconstruct_fragment(
-            inputs,
-            cameras,
-            experiment.density_g_cm3,
-            experiment_id=experiment.experiment_id,
-            track_id=track_id,
-            config=config.shape,
-            prior=prior,
-        )
+        rotating = _rotating(experiment, inputs, cameras, config, track_id)
+        if rotating is not None:
+            row = rotating_row(
+                rotating,
+                experiment.density_g_cm3,
+                inputs.speed_mm_s,
+                experiment_id=experiment.experiment_id,
+                track_id=track_id,
+            )
+            mesh = rotating.mesh
+        else:
+            row, mesh = reconstruct_fragment(
+                inputs,
+                cameras,
+                experiment.density_g_cm3,
+                experiment_id=experiment.experiment_id,
+                track_id=track_id,
+                config=config.shape,
+                prior=prior,
+            )
         if mesh is not None:
+            extras: dict[str, object] = {
+                "frames_used": row["frames_used"],
+                "volume_bound_mm3": row["volume_bound_mm3"],
+                "volume_mm3": row["volume_mm3"],
+                "object_frame": "origin at the track position of reference_frame",
+                "reference_frame": row["reference_frame"],
+            }
+            if rotating is not None:
+                extras.update(
+                    sfm_camera=rotating.camera_id,
+                    spin_rad_s=rotating.spin_rad_s,
+                    sfm_views=rotating.attempted,
+                    reprojection_error_px=rotating.reprojection_error_px,
+                    scale_residual_mm=rotating.scale_residual_mm,
+                )
             glb = mesh_to_glb(
                 mesh,
                 fragment_id=track_id,
                 experiment_id=experiment.experiment_id,
-                method=f"visual_hull_{row['method']}",
-                extras={
-                    "frames_used": row["frames_used"],
-                    "volume_bound_mm3": row["volume_bound_mm3"],
-                    "volume_mm3": row["volume_mm3"],
-                    "object_frame": "origin at the track position of reference_frame",
-                    "reference_frame": row["reference_frame"],
-                },
+                method="sfm_carving" if rotating is not None else f"visual_hull_{row['method']}",
+                extras=extras,
             )
             store.write_bytes(store.experiment(experiment.experiment_id).mesh(track_id), glb)
         centred = centred_track_key(experiment.experiment_id, track_id)
         registered = None
-        if mesh is not None and config.shape.hull_centre != "off":
+        track_rows = tables.tracks[tables.tracks["track_id"] == track_id]
+        if rotating is not None:
+            registered = (smooth_tracks(sfm_centre_rows(track_rows, rotating), config.motion),)
+        elif mesh is not None and config.shape.hull_centre != "off":
             registered = registered_centres(
-                tables.tracks[tables.tracks["track_id"] == track_id],
+                track_rows,
                 inputs.contours_by_frame,
                 inputs.positions_mm,
                 cameras,
@@ -143,6 +179,44 @@ def reconstruct_one(
             f"{type(exc).__name__}: {exc}",
             config.shape.method,
         )
+
+
+def _rotating(
+    experiment: Experiment,
+    inputs: FragmentInputs,
+    cameras: dict[str, Camera],
+    config: PipelineConfig,
+    track_id: int,
+) -> RotatingResult | None:
+    """SfM of a fragment that turns (``shape.sfm``); None for one that does not, or when SfM
+    fails (the two-view hull then stands, and the reason is logged)."""
+    sfm = config.shape.sfm
+    if sfm.mode == "off":
+        return None
+    evidence = spin_evidence(inputs.contours_by_frame, inputs.positions_mm, cameras)
+    if not np.isfinite(evidence) or evidence <= sfm.spin_evidence:
+        return None
+    sources = {camera_id: experiment.frames(camera_id) for camera_id in cameras}
+    try:
+        return reconstruct_rotating(
+            inputs.contours_by_frame,
+            inputs.positions_mm,
+            cameras,
+            lambda camera_id, frame: sources[camera_id].read(frame),
+            min(source.bit_depth for source in sources.values()),
+            experiment.fps,
+            sfm,
+            pixel_band_px=config.shape.pixel_band_px,
+        )
+    except (GeometryError, FrameReadError) as exc:
+        log.warning(
+            "fragment %s of %s turns (area spread %.2f) but SfM failed, two-view hull used: %s",
+            track_id,
+            experiment.experiment_id,
+            evidence,
+            exc,
+        )
+        return None
 
 
 def centred_track_key(experiment_id: str, track_id: int) -> str:

@@ -262,7 +262,8 @@ TRACKS = TableSchema(
         (
             "centre_source",
             "string",
-            "silhouette (x_centre = x_raw) | hull (bias removed) | frontier (registered)",
+            "silhouette (x_centre = x_raw) | hull (bias removed) | frontier (registered) | "
+            "sfm (a rotating fragment's carved-mesh centre from its SfM poses)",
         ),
         ("x_mm", "float64", "Kalman-filtered position (causal), rig frame"),
         ("y_mm", "float64", ""),
@@ -292,8 +293,13 @@ FRAGMENTS = TableSchema(
         ("track_id", "int64", "fragment id (= track id)"),
         ("status", "string", "ok | single_view | degenerate | no_frames | failed"),
         ("error", "string", "why the status is not ok (empty when ok)"),
-        ("method", "string", "cones (viewing cones, perspective) | parallel (paper's extrusion)"),
-        ("frames_used", "int64", "frames whose hulls were intersected"),
+        (
+            "method",
+            "string",
+            "cones (viewing cones, perspective) | parallel (paper's extrusion) | sfm (rotating: "
+            "SfM poses from one camera, both cameras' silhouettes carved)",
+        ),
+        ("frames_used", "int64", "frames whose hulls were intersected (sfm: registered)"),
         ("reference_frame", "int64", "frame of the reference position; -1 without hull"),
         ("volume_bound_mm3", "float64", "two-view hull volume: an upper bound"),
         ("volume_bound_lo_mm3", "float64", "hull volume with contours eroded by the pixel band"),
@@ -316,7 +322,9 @@ FRAGMENTS = TableSchema(
         ("speed_mm_s", "float64", "mean speed over the track (fragtrack.motion)"),
         ("kinetic_energy_j", "float64", "½ mass_g speed² in J"),
         ("mesh_file", "string", "meshes/<track_id>.glb (metres); empty without hull"),
+        ("spin_rad_s", "float64", "rotation rate from the SfM poses (sfm only; NaN otherwise)"),
     ),
+    version=2,  # 2: spin_rad_s came in, with the sfm method
 )
 
 ALL_SCHEMAS: dict[str, TableSchema] = {

@@ -254,6 +254,7 @@ def reconstruct_fragment(
         else float("nan")
     )
     row["mesh_file"] = f"meshes/{int(track_id)}.glb" if hull.ok else ""
+    row["spin_rad_s"] = float("nan")
     return row, (hull.mesh if hull.ok else None)
 
 
