@@ -2,14 +2,14 @@
 
 Synthesizes ``rotating`` experiments (100–300 rad/s, texture fixed to the object; or reads an
 existing archive), runs ``fragtrack run`` on them twice, with ``shape.sfm.mode`` ``auto`` (SfM
-for a fragment that turns, the two-view hull when SfM fails) and ``off`` (the two-view hull for
+for a fragment that turns, the two-view hull when SfM fails) and ``never`` (the two-view hull for
 every fragment), evaluates both with ``fragtrack evaluate --json`` and prints, per fragment, the
 method used, the volume error, the IoU and Chamfer distance against the true mesh, the spin
 rate against the truth, and per run the tracking figures (jitter, velocity and gravity error)
 and the wall time.
 
 Run: ``.venv/bin/python -m benchmarks.bench_sfm [--experiments N] [--fragments K]
-[--frames F] [--seed S] [--archive DIR] [--work DIR]``.
+[--frames F] [--seed S] [--volumes LOW,HIGH] [--archive DIR] [--work DIR] [--reuse]``.
 """
 
 from __future__ import annotations
@@ -25,6 +25,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from fragtrack.config import SynthConfig
+from fragtrack.synth.archive import synthesize_archive
+
 _FRAGTRACK = [sys.executable, "-m", "fragtrack.cli"]
 
 
@@ -35,12 +38,15 @@ def _run(arguments: list[str]) -> str:
     return done.stdout
 
 
-def _chain(archive: Path, store: Path, mode: str, work: Path) -> tuple[dict, float]:
+def _chain(archive: Path, store: Path, mode: str, work: Path, reuse: bool) -> tuple[dict, float]:
     config = work / f"sfm-{mode}.yaml"
     config.write_text(f"shape:\n  sfm:\n    mode: {mode}\n")
-    started = time.perf_counter()
-    _run(["run", str(archive), "--store", str(store), "--in-process", "--config", str(config)])
-    wall = time.perf_counter() - started
+    wall = float("nan")
+    if not (reuse and any(store.glob("*/fragments.parquet"))):
+        started = time.perf_counter()
+        arguments = ["run", str(archive), "--store", str(store), "--in-process"]
+        _run([*arguments, "--config", str(config)])
+        wall = time.perf_counter() - started
     evaluation = ["evaluate", "--store", str(store), "--truth", str(archive), "--json"]
     report = json.loads(_run(evaluation))
     return report, wall
@@ -87,25 +93,38 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fragments", type=int, default=3)
     parser.add_argument("--frames", type=int, default=300)
     parser.add_argument("--seed", type=int, default=100)
+    parser.add_argument(
+        "--volumes",
+        default=",".join(str(v) for v in SynthConfig().volume_range_mm3),
+        help="fragment volumes LOW,HIGH (mm³) of the synthesized archive",
+    )
+    parser.add_argument("--workers", type=int, default=1, help="rendering processes")
     parser.add_argument("--archive", help="an existing rotating archive (skips synthesis)")
     parser.add_argument("--work", help="folder for the archive and the stores (default: temp)")
+    parser.add_argument(
+        "--reuse", action="store_true", help="evaluate a store the work folder already holds"
+    )
     args = parser.parse_args(argv)
     work = Path(args.work or tempfile.mkdtemp(prefix="bench-sfm-"))
     work.mkdir(parents=True, exist_ok=True)
     archive = Path(args.archive) if args.archive else work / "archive"
     if not args.archive:
         started = time.perf_counter()
-        _run(
-            [
-                "synth", str(archive), "--experiments", str(args.experiments),
-                "--fragments", str(args.fragments), "--scenario", "rotating",
-                "--frames", str(args.frames), "--seed", str(args.seed),
-            ]
-        )  # fmt: skip
+        low, high = (float(v) for v in args.volumes.split(","))
+        config = SynthConfig(
+            experiments=args.experiments,
+            fragments=args.fragments,
+            scenario="rotating",
+            frames=args.frames,
+            seed=args.seed,
+            volume_range_mm3=(low, high),
+            workers=args.workers,
+        )
+        synthesize_archive(archive, config)
         print(f"synthesized {archive} in {time.perf_counter() - started:.0f} s", flush=True)
     rows, summary = [], []
-    for mode in ("auto", "off"):
-        report, wall = _chain(archive, work / f"store-{mode}", mode, work)
+    for mode in ("auto", "never"):
+        report, wall = _chain(archive, work / f"store-{mode}", mode, work, args.reuse)
         rows += _fragment_rows(report, work / f"store-{mode}", archive, mode)
         overall = report["overall"]["tracking"]
         summary.append(
@@ -124,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     print(table.round(3).to_string(index=False))
     print(pd.DataFrame(summary).round(3).to_string(index=False))
     sfm = table[(table["mode"] == "auto") & (table["method"] == "sfm")]
-    hull_same = table[(table["mode"] == "off")].set_index(["experiment", "fragment"])
+    hull_same = table[(table["mode"] == "never")].set_index(["experiment", "fragment"])
     if len(sfm):
         paired = hull_same.loc[list(zip(sfm["experiment"], sfm["fragment"], strict=True))]
         print(

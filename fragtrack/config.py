@@ -250,10 +250,10 @@ class SfmConfig:
     """Settings of Structure-from-Motion for rotating fragments (:mod:`fragtrack.shape.sfm`,
     :mod:`fragtrack.shape.carving`, :mod:`fragtrack.shape.rotating`)."""
 
-    mode: Literal["auto", "off"] = "auto"
+    mode: Literal["auto", "never"] = "auto"
     """``auto``: a fragment whose silhouettes change as it turns (``spin_evidence``) is
     reconstructed by SfM from one camera, and falls back to the two-view hull when SfM fails;
-    ``off``: the two-view hull only."""
+    ``never``: the two-view hull only. (Not ``off``: YAML reads a bare off as false.)"""
     spin_evidence: float = 0.15
     """Turning is evident when, in either camera, the depth-scaled silhouette area spreads
     (10th to 90th percentile) by more than this fraction of its median. A fragment that does
@@ -282,12 +282,28 @@ class SfmConfig:
     positions)."""
     init_min_angle_deg: float = 8.0
     """Smallest triangulation angle of SfM's first pair (incremental)."""
+    min_support: float = 0.9
+    """A silhouette is carved only if at least this share of SfM's surface points project
+    inside it: one outline of something else (a merged blob, a wrong match) would cut the
+    fragment away."""
+    max_dropped: float = 0.25
+    """A reconstruction whose poses leave more than this share of the silhouettes without
+    SfM's surface points is rejected (the track mixes fragments, or SfM failed quietly)."""
+    max_track_misfit: float = 0.08
+    """A reconstruction is rejected when the track misses the scaled SfM motion by more than
+    this fraction of the fragment's equivalent diameter (RMS). The silhouette point of a
+    turning fragment wanders over it by a few %."""
+    support_tolerance_px: float = 1.5
+    """How far outside an outline a surface point may project and still count as inside
+    (SfM's reprojection error plus the outline's)."""
     voxels: int = 96
     """Carving grid cells along the longest side of the object's box."""
     max_reprojection_px: float = 1.5
     """A reconstruction whose mean reprojection error exceeds this is rejected."""
     threads: int = 1
     seed: int = 0
+    colmap_log: bool = False
+    """Let COLMAP print its own log (to stderr): why a reconstruction failed, step by step."""
 
 
 @dataclass(frozen=True)

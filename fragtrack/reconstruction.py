@@ -13,6 +13,12 @@ rows, re-smoothed
 from those centres, are saved as ``centred_tracks/<track_id>.parquet`` and its speed and
 kinetic energy come from them; :func:`merge_centred_tracks` then puts those rows into
 ``tracks.parquet`` (whose raw points stay as they were).
+
+A fragment that turns (``shape.sfm``, :func:`fragtrack.shape.rotating.spin_evidence`) is
+reconstructed by SfM instead (:mod:`fragtrack.shape.rotating`, ``docs/sfm.md``): its carved
+mesh, and its track centred on the mesh's centre of mass. When SfM fails, it gets the
+two-view hull of one instant: the hulls of several instants of a turning fragment would cut
+each other below it, and the hull-centre correction assumes that it does not turn.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -100,7 +106,9 @@ def reconstruct_one(
         inputs = fragment_inputs(
             track_id, tables.tracks, tables.detections, tables.points, tuple(cameras)
         )
-        rotating = _rotating(experiment, inputs, cameras, config, track_id)
+        evidence = _turns(inputs, cameras, config)
+        turning = bool(np.isfinite(evidence) and evidence > config.shape.sfm.spin_evidence)
+        rotating = _rotating(experiment, inputs, cameras, config, track_id, evidence)
         if rotating is not None:
             row = rotating_row(
                 rotating,
@@ -111,13 +119,15 @@ def reconstruct_one(
             )
             mesh = rotating.mesh
         else:
+            # the hulls of several instants of a turning fragment cut each other below it
+            shape = replace(config.shape, max_frames=1) if turning else config.shape
             row, mesh = reconstruct_fragment(
                 inputs,
                 cameras,
                 experiment.density_g_cm3,
                 experiment_id=experiment.experiment_id,
                 track_id=track_id,
-                config=config.shape,
+                config=shape,
                 prior=prior,
             )
         if mesh is not None:
@@ -149,7 +159,7 @@ def reconstruct_one(
         track_rows = tables.tracks[tables.tracks["track_id"] == track_id]
         if rotating is not None:
             registered = (smooth_tracks(sfm_centre_rows(track_rows, rotating), config.motion),)
-        elif mesh is not None and config.shape.hull_centre != "off":
+        elif mesh is not None and config.shape.hull_centre != "off" and not turning:
             registered = registered_centres(
                 track_rows,
                 inputs.contours_by_frame,
@@ -181,19 +191,24 @@ def reconstruct_one(
         )
 
 
+def _turns(inputs: FragmentInputs, cameras: dict[str, Camera], config: PipelineConfig) -> float:
+    """The fragment's spin evidence, NaN when SfM is off or there are too few frames."""
+    if config.shape.sfm.mode == "never":
+        return float("nan")
+    return spin_evidence(inputs.contours_by_frame, inputs.positions_mm, cameras)
+
+
 def _rotating(
     experiment: Experiment,
     inputs: FragmentInputs,
     cameras: dict[str, Camera],
     config: PipelineConfig,
     track_id: int,
+    evidence: float,
 ) -> RotatingResult | None:
     """SfM of a fragment that turns (``shape.sfm``); None for one that does not, or when SfM
-    fails (the two-view hull then stands, and the reason is logged)."""
+    fails (the reason is logged)."""
     sfm = config.shape.sfm
-    if sfm.mode == "off":
-        return None
-    evidence = spin_evidence(inputs.contours_by_frame, inputs.positions_mm, cameras)
     if not np.isfinite(evidence) or evidence <= sfm.spin_evidence:
         return None
     sources = {camera_id: experiment.frames(camera_id) for camera_id in cameras}
@@ -210,7 +225,8 @@ def _rotating(
         )
     except (GeometryError, FrameReadError) as exc:
         log.warning(
-            "fragment %s of %s turns (area spread %.2f) but SfM failed, two-view hull used: %s",
+            "fragment %s of %s turns (area spread %.2f) but SfM failed; it gets the two-view "
+            "hull of one instant: %s",
             track_id,
             experiment.experiment_id,
             evidence,

@@ -26,13 +26,57 @@ from fragtrack.errors import GeometryError, InputError
 _OUTSIDE = -1e9
 
 
-def _project(points: np.ndarray, rotation: np.ndarray, translation: np.ndarray, k: np.ndarray):
+def _project(
+    points: np.ndarray, rotation: np.ndarray, translation: np.ndarray, k: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cam = points @ rotation.T + translation
     depth = cam[:, 2]
     safe = np.where(depth > 1e-9, depth, np.nan)
     u = k[0] * cam[:, 0] / safe + k[2]
     v = k[1] * cam[:, 1] / safe + k[3]
     return u, v, depth
+
+
+def point_support(
+    points: np.ndarray,
+    distances: Sequence[np.ndarray],
+    intrinsics: np.ndarray,
+    rotations: np.ndarray,
+    translations: np.ndarray,
+    tolerance_px: float,
+) -> np.ndarray:
+    """Per view, the share of surface points that project inside its silhouette.
+
+    Points on the object's surface (SfM's) project inside every true silhouette; a view whose
+    outline belongs to something else (a merged blob, a wrong stereo match) or whose pose is
+    off leaves many of them outside, and carving it would cut the object away.
+
+    Parameters
+    ----------
+    points : (P, 3) ndarray
+        Surface points (object frame, mm).
+    distances, intrinsics, rotations, translations
+        As for :func:`carve_field`.
+    tolerance_px : float
+        A point up to this far outside an outline still counts as inside.
+
+    Returns
+    -------
+    (N,) ndarray
+        Share in [0, 1] per view (NaN without points).
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    shares = np.full(len(distances), np.nan)
+    if not len(points):
+        return shares
+    for view, image in enumerate(distances):
+        u, v, _ = _project(points, rotations[view], translations[view], intrinsics[view])
+        height, width = image.shape
+        sampled = np.full(len(points), _OUTSIDE)
+        inside = np.isfinite(u) & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+        sampled[inside] = map_coordinates(image, [v[inside], u[inside]], order=1, mode="nearest")
+        shares[view] = float(np.mean(sampled > -tolerance_px))
+    return shares
 
 
 def carve_field(

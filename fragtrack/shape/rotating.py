@@ -38,7 +38,7 @@ from fragtrack.errors import GeometryError, InputError
 from fragtrack.motion import CENTRE, SOURCE_SFM, SOURCE_SILHOUETTE, kinetic_energy_j
 from fragtrack.records import Camera
 from fragtrack.schema import TRACKS, conform
-from fragtrack.shape.carving import carve
+from fragtrack.shape.carving import carve, point_support
 from fragtrack.shape.sfm import SfmPoses, pinhole_crop, solve_poses
 from fragtrack.shape.volume import VolumeEstimate, fragment_properties
 
@@ -72,6 +72,11 @@ class RotatingResult:
         RMS misfit of the track to the scaled poses (the silhouette point's wander).
     band_mm3 : float
         Volume change for outlines offset by the pixel band (the ∓ half-width).
+    silhouettes : int
+        Silhouettes carved (both cameras).
+    silhouettes_dropped : int
+        Silhouettes left out because SfM's surface points fell outside them
+        (``SfmConfig.min_support``).
     reprojection_error_px : float
     attempted : int
         Views given to SfM.
@@ -87,6 +92,8 @@ class RotatingResult:
     scale_mm: float
     scale_residual_mm: float
     band_mm3: float
+    silhouettes: int
+    silhouettes_dropped: int
     reprojection_error_px: float
     attempted: int
 
@@ -335,6 +342,22 @@ def reconstruct_rotating(
     distances, intrinsics, rotations, cam_translations = _silhouette_views(
         poses.frames, rig_from_model, origins_rig, contours_by_frame, cameras, config.pad_px
     )
+    support = point_support(
+        points, distances, intrinsics, rotations, cam_translations, config.support_tolerance_px
+    )
+    keep = ~(support < config.min_support)  # NaN (no points): nothing to judge by, kept
+    if keep.mean() < 1.0 - config.max_dropped:
+        # the track's outlines are not all this object's (a swap, a merged blob), or SfM's
+        # poses are not its motion: carving the rest would be carving a guess
+        raise GeometryError(
+            f"only {int(keep.sum())} of {len(keep)} silhouettes hold SfM's surface points"
+        )
+    distances = [d for d, k in zip(distances, keep, strict=True) if k]
+    intrinsics, rotations, cam_translations = (
+        intrinsics[keep],
+        rotations[keep],
+        cam_translations[keep],
+    )
     mesh = carve(
         distances,
         intrinsics,
@@ -344,6 +367,12 @@ def reconstruct_rotating(
         high + margin,
         config.voxels,
     )
+    diameter = float(np.cbrt(6.0 * mesh.volume / np.pi))
+    if residual > config.max_track_misfit * diameter:
+        raise GeometryError(
+            f"the track misses SfM's motion by {residual:.2f} mm RMS "
+            f"(> {config.max_track_misfit:.0%} of the fragment's {diameter:.1f} mm)"
+        )
     centre = np.asarray(mesh.center_mass, dtype=np.float64)
     centres_rig = np.einsum("nij,j->ni", rig_from_model, centre) + origins_rig
     reference = int(poses.frames[0])
@@ -364,6 +393,8 @@ def reconstruct_rotating(
         scale_mm=scale,
         scale_residual_mm=residual,
         band_mm3=band,
+        silhouettes=int(keep.sum()),
+        silhouettes_dropped=int((~keep).sum()),
         reprojection_error_px=poses.reprojection_error_px,
         attempted=poses.attempted,
     )

@@ -203,6 +203,14 @@ def outline_distance(polygon: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return cv2.resize(signed, (width, height), interpolation=cv2.INTER_AREA).astype(np.float32)
 
 
+def _calibrated_focal_lengths(section: object) -> None:
+    # A crop's focal length is many times its size (a small fragment through a long lens):
+    # COLMAP takes a ratio above 10 for failed self-calibration and drops the views. Here
+    # the intrinsics are calibrated and held fixed.
+    section.min_focal_length_ratio = 1e-3  # type: ignore[attr-defined]
+    section.max_focal_length_ratio = 1e4  # type: ignore[attr-defined]
+
+
 def _mapping_options(config: SfmConfig) -> pycolmap.IncrementalPipelineOptions:
     import pycolmap
 
@@ -213,11 +221,8 @@ def _mapping_options(config: SfmConfig) -> pycolmap.IncrementalPipelineOptions:
     options.mapper.abs_pose_refine_focal_length = False
     options.mapper.abs_pose_refine_extra_params = False
     options.mapper.init_min_tri_angle = config.init_min_angle_deg
-    # the crops' focal lengths are many times their size (a small fragment through a long
-    # lens), which COLMAP would take for bogus self-calibration; here they are calibrated
     for section in (options, options.mapper, options.triangulation):
-        section.min_focal_length_ratio = 1e-3
-        section.max_focal_length_ratio = 1e4
+        _calibrated_focal_lengths(section)
     options.min_model_size = config.min_registered
     options.multiple_models = False
     options.extract_colors = False
@@ -244,6 +249,7 @@ def _global_options(config: SfmConfig) -> pycolmap.GlobalPipelineOptions:
     options.mapper.random_seed = config.seed
     options.mapper.global_positioning.use_gpu = False
     adjustment.ceres.use_gpu = False
+    _calibrated_focal_lengths(options.mapper.retriangulation)
     return options
 
 
@@ -271,7 +277,8 @@ def solve_poses(views: Sequence[SfmView], config: SfmConfig | None = None) -> Sf
             f"has {len(views)} views", field="views", expected=f"≥ {config.min_registered}"
         )
     quiet = pycolmap.logging.minloglevel
-    pycolmap.logging.minloglevel = 3  # COLMAP narrates every step; failures become ours
+    # COLMAP narrates every step; its failures become ours unless its log is asked for
+    pycolmap.logging.minloglevel = 0 if config.colmap_log else 3
     try:
         return _solve(views, config)
     finally:
