@@ -282,7 +282,8 @@ def reconstruct_rotating(
     """Reconstruct a rotating fragment by SfM (see the module docstring).
 
     SfM runs in the camera that sees the fragment turn most out of its image plane
-    (:func:`area_spreads`), and in the next when it fails there. The silhouettes of every
+    (:func:`area_spreads`), and in the next when it fails there or its reconstruction fails
+    the checks below. The silhouettes of every
     camera in the registered frames are then carved with the poses it gives, the other
     camera's through the rig calibration.
 
@@ -317,15 +318,40 @@ def reconstruct_rotating(
     ranked = sorted(cameras, key=lambda cid: -np.nan_to_num(spreads[cid], nan=-1.0))
     failures = []
     for camera_id in ranked:
-        camera = cameras[camera_id]
-        usable = _usable_frames(contours_by_frame, positions_mm, camera_id)
         try:
-            poses = _sfm_in_camera(camera, usable, contours_by_frame, read_frame, bit_depth, config)
-            break
+            return _reconstruct_in(
+                camera_id,
+                contours_by_frame,
+                positions_mm,
+                cameras,
+                read_frame,
+                bit_depth,
+                fps,
+                config,
+                pixel_band_px,
+            )
         except GeometryError as exc:
             failures.append(f"{camera_id}: {exc}")
-    else:
-        raise GeometryError("; ".join(failures))
+    raise GeometryError("; ".join(failures))
+
+
+def _reconstruct_in(
+    camera_id: str,
+    contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
+    positions_mm: Mapping[int, np.ndarray],
+    cameras: Mapping[str, Camera],
+    read_frame: ReadFrame,
+    bit_depth: int,
+    fps: float,
+    config: SfmConfig,
+    pixel_band_px: float,
+) -> RotatingResult:
+    """:func:`reconstruct_rotating` with SfM in one camera. A reconstruction the other
+    camera's silhouettes disagree with (a depth-reversed one, as a small fragment through a
+    long lens allows) raises, so that the next camera is tried."""
+    camera = cameras[camera_id]
+    usable = _usable_frames(contours_by_frame, positions_mm, camera_id)
+    poses = _sfm_in_camera(camera, usable, contours_by_frame, read_frame, bit_depth, config)
     track_cam = rig_to_camera(camera, np.stack([positions_mm[int(f)] for f in poses.frames]))
     scale, point_mm, residual = scale_from_track(poses, track_cam)
     translations = scale * poses.translations
