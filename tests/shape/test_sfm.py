@@ -29,23 +29,23 @@ from fragtrack.triangulation import triangulate_pixels
 from tests.fixtures_cameras import asymmetric_cam0, asymmetric_cam1, rotation_from_rvec
 
 
-def _outline(camera, centre_rig: np.ndarray, radius_mm: float, count: int = 400) -> np.ndarray:
-    """Distorted image outline of a sphere (the projected rim of its visible cap)."""
-    centre_cam = rig_to_camera(camera, centre_rig[None])[0]
+def _sphere_rim(centre_cam: np.ndarray, radius_mm: float, count: int) -> np.ndarray:
+    """(count, 3) camera-frame points where lines of sight from the origin graze a sphere."""
     distance = np.linalg.norm(centre_cam)
     axis = centre_cam / distance
     helper = np.cross(axis, [1.0, 0.0, 0.0])
     helper /= np.linalg.norm(helper)
     other = np.cross(axis, helper)
-    # the rim: points whose line of sight is tangent to the sphere
     back = radius_mm**2 / distance
     ring = np.sqrt(radius_mm**2 - back**2)
     angles = np.linspace(0, 2 * np.pi, count, endpoint=False)
-    rim_cam = (
-        centre_cam
-        - back * axis
-        + ring * (np.cos(angles)[:, None] * helper + np.sin(angles)[:, None] * other)
-    )
+    circle = np.cos(angles)[:, None] * helper + np.sin(angles)[:, None] * other
+    return centre_cam - back * axis + ring * circle
+
+
+def _outline(camera, centre_rig: np.ndarray, radius_mm: float, count: int = 400) -> np.ndarray:
+    """Distorted image outline of a sphere."""
+    rim_cam = _sphere_rim(rig_to_camera(camera, centre_rig[None])[0], radius_mm, count)
     rim_rig = (rim_cam - camera.translation_cam_from_rig_mm) @ camera.rotation_cam_from_rig
     return project(camera, rim_rig)
 
@@ -110,17 +110,7 @@ def _sphere_views(radius_mm: float, axes: list[np.ndarray], per_axis: int):
             rotation = rotation_from_rvec(tuple(axis * angle))
             translation = np.array([0.7, -0.4, 300.0])
             k = np.array([2510.0, 2490.0, 80.3, 71.7])
-            # the outline of a sphere: a conic; sample it densely and fill it
-            centre = translation
-            distance = np.linalg.norm(centre)
-            a = centre / distance
-            h = np.cross(a, [1.0, 0.0, 0.0])
-            h /= np.linalg.norm(h)
-            o = np.cross(a, h)
-            back = radius_mm**2 / distance
-            ring = np.sqrt(radius_mm**2 - back**2)
-            t = np.linspace(0, 2 * np.pi, 720, endpoint=False)
-            rim = centre - back * a + ring * (np.cos(t)[:, None] * h + np.sin(t)[:, None] * o)
+            rim = _sphere_rim(translation, radius_mm, 720)
             u = k[0] * rim[:, 0] / rim[:, 2] + k[2]
             v = k[1] * rim[:, 1] / rim[:, 2] + k[3]
             masks.append(outline_distance(np.column_stack([u, v]), (160, 160)))
