@@ -37,6 +37,15 @@ def _project(
     return u, v, depth
 
 
+def _sample(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Bilinear samples of a distance image at ``(u, v)``; far outside where off the image."""
+    height, width = image.shape
+    sampled = np.full(len(u), _OUTSIDE)
+    inside = np.isfinite(u) & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+    sampled[inside] = map_coordinates(image, [v[inside], u[inside]], order=1, mode="nearest")
+    return sampled
+
+
 def point_support(
     points: np.ndarray,
     distances: Sequence[np.ndarray],
@@ -71,11 +80,7 @@ def point_support(
         return shares
     for view, image in enumerate(distances):
         u, v, _ = _project(points, rotations[view], translations[view], intrinsics[view])
-        height, width = image.shape
-        sampled = np.full(len(points), _OUTSIDE)
-        inside = np.isfinite(u) & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
-        sampled[inside] = map_coordinates(image, [v[inside], u[inside]], order=1, mode="nearest")
-        shares[view] = float(np.mean(sampled > -tolerance_px))
+        shares[view] = float(np.mean(_sample(image, u, v) > -tolerance_px))
     return shares
 
 
@@ -132,13 +137,7 @@ def carve_field(
     for view in range(count):
         points = grid[active]
         u, v, depth = _project(points, rotations[view], translations[view], intrinsics[view])
-        image = distances[view]
-        height, width = image.shape
-        inside_image = np.isfinite(u) & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
-        sampled = np.full(len(points), _OUTSIDE)
-        sampled[inside_image] = map_coordinates(
-            image, [v[inside_image], u[inside_image]], order=1, mode="nearest"
-        )
+        sampled = _sample(distances[view], u, v)
         metric = sampled * np.where(depth > 0, depth, 0.0) / intrinsics[view, 0]
         field[active] = np.minimum(field[active], metric)
         active = active[field[active] > -2.0 * spacing]
