@@ -25,8 +25,8 @@ from fragtrack.config import SegmentationConfig, ShapeConfig, SynthConfig
 from fragtrack.segmentation import build_background, segment_frames
 from fragtrack.segmentation.contours import contour_from_flat
 from fragtrack.shape.hull import fragment_hull, two_view_hull
+from fragtrack.stereo.triangulation import triangulate_pixels
 from fragtrack.synth.experiment import plan_experiment, render_background, render_frame
-from fragtrack.triangulation import triangulate_pixels
 
 _FRAMES = (0, 100, 199)
 _BACKGROUND_FRAMES = 4

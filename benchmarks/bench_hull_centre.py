@@ -7,16 +7,16 @@ evaluate`` (centroid offset in % of d_eq, velocity error %, fitted acceleration 
 
 - ``silhouette``: the triangulated silhouette centroids (what tracking writes);
 - ``constant``: those shifted by the hull centroid's mean offset from them;
-- ``hull``: :func:`fragtrack.shape.centre.centre_track` with ``level="hull"`` (the
+- ``hull``: :func:`fragtrack.tracking.centre.centre_track` with ``level="hull"`` (the
   pipeline's ``hull_centre: full``): the hull's centroid;
 - ``hull_drift``: the same with ``level="silhouette"`` (``hull_centre: drift``): the bias's
   change removed, the silhouette's mean offset kept;
 - ``two_view``: the centroid of each frame's own two-view hull (every ``--two-view-step``-th
   measured frame with contours; no velocity figure);
 - ``registered_full`` / ``registered_drift``: the hull re-cut along its own corrected path
-  (:func:`fragtrack.shape.centre.registered_centres`, ``ShapeConfig.centre_rounds``), then
+  (:func:`fragtrack.tracking.centre.registered_centres`, ``ShapeConfig.centre_rounds``), then
   ``level="hull"`` / ``"silhouette"``; ``registered_drift`` is ``hull_centre: drift``;
-- ``frontier``: :func:`fragtrack.shape.frontier.frontier_centres` (``hull_centre:
+- ``frontier``: :func:`fragtrack.tracking.frontier.frontier_centres` (``hull_centre:
   frontier``, the pipeline's default): displacements from the epipolar tangencies of the
   silhouettes, no hull; the silhouette's mean offset kept (``--fast``: only this, the
   silhouette and ``true_shape``);
@@ -40,12 +40,12 @@ from fragtrack.evaluate import evaluate_tracking, quaternion_to_rotation
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.ground_truth import read_ground_truth
 from fragtrack.io.store import ArtifactStore
-from fragtrack.motion import fit_acceleration, smooth_tracks
 from fragtrack.schema import DETECTIONS, POINTS, TRACKS, conform
-from fragtrack.shape.centre import centre_track, registered_centres
-from fragtrack.shape.frontier import frontier_centres
 from fragtrack.shape.hull import fragment_hull, two_view_hull
 from fragtrack.shape.reconstruct import fragment_inputs
+from fragtrack.tracking.centre import centre_track, registered_centres
+from fragtrack.tracking.frontier import frontier_centres
+from fragtrack.tracking.motion import fit_acceleration, smooth_tracks
 
 RAW = ["x_raw_mm", "y_raw_mm", "z_raw_mm"]
 CENTRE = ["x_centre_mm", "y_centre_mm", "z_centre_mm"]

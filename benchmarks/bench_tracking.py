@@ -29,12 +29,12 @@ import pandas as pd
 from fragtrack.config import PipelineConfig, SynthConfig
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.tables import read_table
-from fragtrack.motion import fit_acceleration, smooth_tracks
 from fragtrack.pipeline import background_model, segment_camera, track_experiment
-from fragtrack.stereo import match_detections
+from fragtrack.stereo.matching import match_detections
+from fragtrack.stereo.triangulation import triangulate_matches
 from fragtrack.synth.archive import synthesize_archive
-from fragtrack.tracking import track_points
-from fragtrack.triangulation import triangulate_matches
+from fragtrack.tracking.kalman import track_points
+from fragtrack.tracking.motion import fit_acceleration, smooth_tracks
 
 
 def _read_all(folder: str, camera_id: str) -> int:

@@ -138,7 +138,8 @@ class SegmentationConfig:
 
 @dataclass(frozen=True)
 class StereoConfig:
-    """Settings of epipolar correspondence between two cameras (:mod:`fragtrack.stereo`)."""
+    """Settings of epipolar correspondence between two cameras
+    (:mod:`fragtrack.stereo.matching`)."""
 
     max_epipolar_px: float = 6.0
     """Gate: largest symmetric epipolar distance of two centroids (undistorted pixels), for
@@ -160,7 +161,7 @@ class StereoConfig:
 
 @dataclass(frozen=True)
 class TrackingConfig:
-    """Settings of the 3D Kalman tracker (:mod:`fragtrack.tracking`)."""
+    """Settings of the 3D Kalman tracker (:mod:`fragtrack.tracking.kalman`)."""
 
     gravity_mm_s2: tuple[float, float, float] | None = None
     """Gravity in the rig frame; None: the caller (rig / experiment) must give it."""
@@ -194,10 +195,10 @@ class TrackingConfig:
     """Per-axis std of a point of a merged silhouette (``merged_points: weak``)."""
     outlier_mm: float = 0.25
     """A measured point farther than this (and 4 robust sigmas) from its track's fitted
-    parabola becomes ``weak`` (:func:`fragtrack.linking.demote_outliers`); 0: off."""
+    parabola becomes ``weak`` (:func:`fragtrack.tracking.linking.demote_outliers`); 0: off."""
     link_max_gap_frames: int = 250
     """Track segments up to this many frames apart on one ballistic parabola are joined into
-    one track (:mod:`fragtrack.linking`); 0 turns re-linking off."""
+    one track (:mod:`fragtrack.tracking.linking`); 0 turns re-linking off."""
     link_fit_frames: int = 30
     """Measured points at each segment's end fitted for the link test."""
     link_chi2: float = 40.0
@@ -210,7 +211,7 @@ class TrackingConfig:
 
 @dataclass(frozen=True)
 class MotionConfig:
-    """Settings of motion smoothing (:mod:`fragtrack.motion`)."""
+    """Settings of motion smoothing (:mod:`fragtrack.tracking.motion`)."""
 
     window_frames: int = 31
     """Width of the local polynomial fit in frames (odd)."""
@@ -247,8 +248,8 @@ class OrchestrationConfig:
 
 @dataclass(frozen=True)
 class SfmConfig:
-    """Settings of Structure-from-Motion for rotating fragments (:mod:`fragtrack.shape.sfm`,
-    :mod:`fragtrack.shape.carving`, :mod:`fragtrack.shape.rotating`)."""
+    """Settings of Structure-from-Motion for rotating fragments (:mod:`fragtrack.shape.rotating`:
+    ``sfm``, ``carving``, ``reconstruct``)."""
 
     mode: Literal["auto", "never"] = "auto"
     """``auto``: a fragment whose silhouettes change as it turns (``spin_evidence``) is
@@ -337,9 +338,9 @@ class ShapeConfig:
     hull_centre: Literal["off", "drift", "full", "frontier"] = "frontier"
     """With a hull, correct a fragment's triangulated silhouette centroids and re-smooth its
     motion: ``drift`` removes the change along the track of the bias that the hull predicts
-    for them (:mod:`fragtrack.shape.centre`; the mean offset stays the silhouette's), ``full``
+    for them (:mod:`fragtrack.tracking.centre`; the mean offset stays the silhouette's), ``full``
     moves the centres to the hull's centroid, ``frontier`` replaces the displacements by those
-    of the silhouettes' epipolar tangencies (:mod:`fragtrack.shape.frontier`, no hull needed;
+    of the silhouettes' epipolar tangencies (:mod:`fragtrack.tracking.frontier`, no hull needed;
     the mean offset stays the silhouette's), ``off`` keeps the silhouette centre."""
     frontier_references: int = 20
     """``frontier``: frames of a track registered jointly; the others are placed against them."""

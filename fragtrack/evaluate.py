@@ -39,7 +39,7 @@ import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
 from fragtrack.errors import InputError
-from fragtrack.motion import fit_acceleration
+from fragtrack.tracking.motion import fit_acceleration
 
 _POSITION = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
 _FILTERED = ["x_mm", "y_mm", "z_mm"]

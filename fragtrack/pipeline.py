@@ -32,13 +32,13 @@ from fragtrack.io.archive import Experiment, open_experiment
 from fragtrack.io.frames import FrameSource
 from fragtrack.io.maskrcnn_weights import read_weights
 from fragtrack.io.store import ArtifactStore
-from fragtrack.motion import smooth_tracks
 from fragtrack.records import Camera
 from fragtrack.schema import DETECTIONS, MATCHES, POINTS, TRACKS, empty
 from fragtrack.segmentation import BackgroundModel, build_background, segment_frames
-from fragtrack.stereo import match_detections
-from fragtrack.tracking import track_points
-from fragtrack.triangulation import triangulate_matches
+from fragtrack.stereo.matching import match_detections
+from fragtrack.stereo.triangulation import triangulate_matches
+from fragtrack.tracking.kalman import track_points
+from fragtrack.tracking.motion import smooth_tracks
 
 DEFAULT_CHUNK = 50
 PARALLEL_MIN_FRAMES = 100

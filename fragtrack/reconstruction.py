@@ -7,14 +7,14 @@ it builds the two-view hull, the volume bound and estimate, the mass and the mot
 experiment: it gets status ``failed`` and the error in its row.
 
 Unless ``shape.hull_centre`` is ``off``, a fragment with a hull also gets its silhouette
-centroids corrected by the hull (:func:`fragtrack.shape.centre.registered_centres`, the hull
+centroids corrected by the hull (:func:`fragtrack.tracking.centre.registered_centres`, the hull
 re-cut along the corrected path; the row's volume and mesh stay the first hull's): its track
 rows, re-smoothed
 from those centres, are saved as ``centred_tracks/<track_id>.parquet`` and its speed and
 kinetic energy come from them; :func:`merge_centred_tracks` then puts those rows into
 ``tracks.parquet`` (whose raw points stay as they were).
 
-A fragment that turns (``shape.sfm``, :func:`fragtrack.shape.rotating.spin_evidence`) is
+A fragment that turns (``shape.sfm``, :func:`fragtrack.shape.rotating.reconstruct.spin_evidence`) is
 reconstructed by SfM instead (:mod:`fragtrack.shape.rotating`, ``docs/sfm.md``): its carved
 mesh, and its track centred on the mesh's centre of mass. When SfM fails, it gets the
 two-view hull of one instant: the hulls of several instants of a turning fragment would cut
@@ -36,10 +36,8 @@ from fragtrack.errors import FrameReadError, GeometryError, InputError
 from fragtrack.io.archive import Experiment
 from fragtrack.io.meshes import mesh_to_glb
 from fragtrack.io.store import ArtifactStore
-from fragtrack.motion import kinetic_energy_j, smooth_tracks
 from fragtrack.records import Camera
 from fragtrack.schema import DETECTIONS, FRAGMENTS, POINTS, TRACKS, from_records
-from fragtrack.shape.centre import registered_centres
 from fragtrack.shape.prior import ShapePrior, shipped_prior
 from fragtrack.shape.reconstruct import (
     FragmentInputs,
@@ -47,13 +45,15 @@ from fragtrack.shape.reconstruct import (
     fragment_inputs,
     reconstruct_fragment,
 )
-from fragtrack.shape.rotating import (
+from fragtrack.shape.rotating.reconstruct import (
     RotatingResult,
     reconstruct_rotating,
     rotating_row,
     sfm_centre_rows,
     spin_evidence,
 )
+from fragtrack.tracking.centre import registered_centres
+from fragtrack.tracking.motion import kinetic_energy_j, smooth_tracks
 
 log = logging.getLogger(__name__)
 

@@ -15,7 +15,7 @@ import pandas as pd
 from fragtrack import camera as cam
 from fragtrack.records import Camera, Rig
 from fragtrack.schema import DETECTIONS, POINTS, conform, from_records
-from fragtrack.triangulation import triangulate_pixels
+from fragtrack.stereo.triangulation import triangulate_pixels
 from tests.fixtures_cameras import asymmetric_rig
 
 FPS = 12_500.0

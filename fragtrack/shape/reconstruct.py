@@ -34,13 +34,13 @@ import trimesh
 
 from fragtrack.config import ShapeConfig
 from fragtrack.errors import InputError
-from fragtrack.motion import kinetic_energy_j
 from fragtrack.records import Camera
 from fragtrack.schema import FRAGMENTS
 from fragtrack.segmentation.contours import contour_from_flat
 from fragtrack.shape.hull import fragment_hull
 from fragtrack.shape.prior import ShapePrior
 from fragtrack.shape.volume import estimate_volume, fragment_properties
+from fragtrack.tracking.motion import kinetic_energy_j
 
 _SMOOTH = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
 _FILTERED = ["x_mm", "y_mm", "z_mm"]

@@ -236,7 +236,7 @@ def test_track_points_checks_the_partial_flags():
     import pandas as pd
 
     from fragtrack.config import TrackingConfig
-    from fragtrack.tracking import track_points
+    from fragtrack.tracking.kalman import track_points
 
     points = pd.DataFrame({"experiment_id": ["e"], "status": ["ok"], "x_mm": [0.0]})
     with pytest.raises(InputError, match="partial"):

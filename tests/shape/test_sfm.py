@@ -10,22 +10,22 @@ import trimesh
 from fragtrack.camera import project, rig_to_camera, undistort_points
 from fragtrack.config import SegmentationConfig, SfmConfig, SynthConfig
 from fragtrack.errors import GeometryError, InputError
-from fragtrack.motion import SOURCE_SFM
 from fragtrack.schema import TRACKS, empty
 from fragtrack.segmentation import build_background, segment_frames
 from fragtrack.segmentation.contours import contour_from_flat
-from fragtrack.shape.carving import carve
 from fragtrack.shape.metrics import volume_iou
-from fragtrack.shape.rotating import (
+from fragtrack.shape.rotating.carving import carve
+from fragtrack.shape.rotating.reconstruct import (
     RotatingResult,
     area_spreads,
     reconstruct_rotating,
     scale_from_track,
     sfm_centre_rows,
 )
-from fragtrack.shape.sfm import SfmPoses, outline_distance, pinhole_crop
+from fragtrack.shape.rotating.sfm import SfmPoses, outline_distance, pinhole_crop
+from fragtrack.stereo.triangulation import triangulate_pixels
 from fragtrack.synth.experiment import plan_experiment, render_background, render_frame
-from fragtrack.triangulation import triangulate_pixels
+from fragtrack.tracking.motion import SOURCE_SFM
 from tests.fixtures_cameras import asymmetric_cam0, asymmetric_cam1, rotation_from_rvec
 
 

@@ -3,7 +3,7 @@
 * :func:`smooth_tracks`: per track and frame, a local least-squares polynomial in time (degree
   ``polyorder``, default 2, which is exact for ballistic motion) through the ``window_frames``
   nearest measured points (their centres ``x_centre_mm…``: the raw triangulated positions, or
-  with a hull those less the silhouette-centroid bias (:mod:`fragtrack.shape.centre`); not the
+  with a hull those less the silhouette-centroid bias (:mod:`fragtrack.tracking.centre`); not the
   causal Kalman output); its value, first and second derivative at the frame are the smoothed
   position, velocity and acceleration. Near a track's ends the window slides inwards instead
   of shrinking.

@@ -22,7 +22,7 @@ millimetres: by default (``merged_points="weak"``) they are measurements of a la
 track and its id through a long merge without moving its state, and start no track. Finally
 the segments of one
 fragment separated by a longer gap (merged in both views, cut by the border) are joined when
-they lie on one ballistic parabola (:func:`fragtrack.linking.link_tracks`).
+they lie on one ballistic parabola (:func:`fragtrack.tracking.linking.link_tracks`).
 """
 
 from __future__ import annotations
@@ -36,8 +36,8 @@ from scipy.optimize import linear_sum_assignment
 
 from fragtrack.config import TrackingConfig
 from fragtrack.errors import InputError
-from fragtrack.linking import demote_outliers, extend_tracks, link_tracks
 from fragtrack.schema import TRACKS, conform, empty
+from fragtrack.tracking.linking import demote_outliers, extend_tracks, link_tracks
 
 _H = np.hstack([np.eye(3), np.zeros((3, 3))])
 _MAD_TO_SIGMA = 1.4826
@@ -344,7 +344,7 @@ def track_points(
     -------
     pandas.DataFrame
         The :data:`~fragtrack.schema.TRACKS` table ordered by track_id and frame; the smoothed
-        columns are NaN (see :func:`fragtrack.motion.smooth_tracks`).
+        columns are NaN (see :func:`fragtrack.tracking.motion.smooth_tracks`).
     """
     gravity = gravity_mm_s2 if gravity_mm_s2 is not None else config.gravity_mm_s2
     if gravity is None:

@@ -192,7 +192,7 @@ def carve(
     ----------
     distances : sequence of (H_i, W_i) ndarray
         Per view, the signed distance (pixels, positive inside) of each pixel centre to the
-        silhouette's outline (:func:`fragtrack.shape.sfm.outline_distance`).
+        silhouette's outline (:func:`fragtrack.shape.rotating.sfm.outline_distance`).
     intrinsics, rotations, translations, box_low, box_high, voxels
         As for :func:`carve_field`.
     """

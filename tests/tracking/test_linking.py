@@ -7,8 +7,8 @@ import pytest
 
 from fragtrack.config import TrackingConfig
 from fragtrack.errors import InputError
-from fragtrack.linking import demote_outliers, fit_ballistic, link_distance
-from fragtrack.tracking import track_points
+from fragtrack.tracking.kalman import track_points
+from fragtrack.tracking.linking import demote_outliers, fit_ballistic, link_distance
 from tests.stereo_scene import CENTER_MM, FPS, GRAVITY_MM_S2, ballistic, points_of, rig
 
 NOISE_PX = 0.1

@@ -12,8 +12,8 @@ from fragtrack import camera as cam
 from fragtrack.config import StereoConfig
 from fragtrack.errors import InputError
 from fragtrack.segmentation.contours import contour_from_flat
-from fragtrack.stereo import EpipolarPencil, epipolar_distances, match_detections
-from fragtrack.triangulation import triangulate_matches
+from fragtrack.stereo.matching import EpipolarPencil, epipolar_distances, match_detections
+from fragtrack.stereo.triangulation import triangulate_matches
 from tests.stereo_scene import CENTER_MM, detections_of, rig
 
 NOISE_PX = 0.1

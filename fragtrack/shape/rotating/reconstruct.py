@@ -5,14 +5,14 @@ The chain of the paper's section 4.2, for one track:
 1. **Is it turning?** (:func:`spin_evidence`) A fragment that does not rotate keeps its
    silhouette area, scaled by depth², within a few % along its track; a turning one does not.
 2. **Views**: ``views`` frames evenly spaced over the track in the camera with the most whole
-   silhouettes, each an undistorted pinhole crop (:func:`fragtrack.shape.sfm.pinhole_crop`).
-3. **Poses** by SfM (:func:`fragtrack.shape.sfm.solve_poses`), in SfM's model frame and units.
+   silhouettes, each an undistorted pinhole crop (:func:`.sfm.pinhole_crop`).
+3. **Poses** by SfM (:func:`.sfm.solve_poses`), in SfM's model frame and units.
 4. **Scale**: the track's measured positions ``c_k`` (camera frame, mm) follow one point ``p``
    of the object, so ``s (R_k p + t_k) = c_k`` for every registered frame ``k``; that is linear
    in ``s`` and ``q = s p`` (:func:`scale_from_track`). The silhouette-centroid point of a
    turning fragment wanders over the object by a few % of its size, which the least squares
    averages; the scale rests on the fragment's depth (~300 mm), not on that wander.
-5. **Shape**: the silhouettes carved with the scaled poses (:mod:`fragtrack.shape.carving`),
+5. **Shape**: the silhouettes carved with the scaled poses (:mod:`.carving`),
    a closed mesh; its volume and the pixel band's ∓ volume.
 6. **Motion**: the mesh's centre of mass in every registered frame (rig frame, mm), the
    fragment's orientation ``rig_from_object`` per frame, and its spin rate.
@@ -35,12 +35,12 @@ import trimesh
 from fragtrack.camera import rig_to_camera
 from fragtrack.config import SfmConfig
 from fragtrack.errors import GeometryError, InputError
-from fragtrack.motion import CENTRE, SOURCE_SFM, SOURCE_SILHOUETTE, kinetic_energy_j
 from fragtrack.records import Camera
 from fragtrack.schema import TRACKS, conform
-from fragtrack.shape.carving import carve, point_support
-from fragtrack.shape.sfm import SfmPoses, pinhole_crop, solve_poses
+from fragtrack.shape.rotating.carving import carve, point_support
+from fragtrack.shape.rotating.sfm import SfmPoses, pinhole_crop, solve_poses
 from fragtrack.shape.volume import VolumeEstimate, fragment_properties
+from fragtrack.tracking.motion import CENTRE, SOURCE_SFM, SOURCE_SILHOUETTE, kinetic_energy_j
 
 ReadFrame = Callable[[str, int], np.ndarray]
 """``read_frame(camera_id, frame)``: the frame's image in its recorded bit depth."""
@@ -436,7 +436,7 @@ def sfm_centre_rows(rows: pd.DataFrame, result: RotatingResult) -> pd.DataFrame:
     raw point plus the centre's offset from it, interpolated (the offset turns with the
     fragment, a few degrees between registered frames). Measured rows outside the registered
     range, and coasted or weak rows, keep the raw point (``centre_source`` ``silhouette``).
-    Re-smooth with :func:`fragtrack.motion.smooth_tracks`.
+    Re-smooth with :func:`fragtrack.tracking.motion.smooth_tracks`.
 
     Parameters
     ----------

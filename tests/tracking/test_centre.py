@@ -19,19 +19,19 @@ from fragtrack.camera import distort_normalized, rig_to_camera
 from fragtrack.config import MotionConfig, ShapeConfig
 from fragtrack.errors import InputError
 from fragtrack.io.store import ArtifactStore
-from fragtrack.motion import fit_acceleration, smooth_tracks
 from fragtrack.reconstruction import centred_track_key, merge_centred_tracks
 from fragtrack.schema import TRACKS, from_records
-from fragtrack.shape.centre import (
+from fragtrack.shape.hull import fragment_hull
+from fragtrack.stereo.triangulation import triangulate_pixels
+from fragtrack.synth.shapes import rock
+from fragtrack.tracking.centre import (
     HullModel,
     centre_track,
     hull_centres,
     registered_centres,
     silhouette_moments,
 )
-from fragtrack.shape.hull import fragment_hull
-from fragtrack.synth.shapes import rock
-from fragtrack.triangulation import triangulate_pixels
+from fragtrack.tracking.motion import fit_acceleration, smooth_tracks
 from tests.fixtures_cameras import asymmetric_cam0, asymmetric_cam1
 
 G = np.array([0.0, 9810.0, 0.0])

@@ -8,14 +8,14 @@ import pytest
 
 from fragtrack.config import MotionConfig, TrackingConfig
 from fragtrack.errors import InputError
-from fragtrack.motion import (
+from fragtrack.tracking.kalman import track_points
+from fragtrack.tracking.motion import (
     fit_acceleration,
     interval_velocity,
     kinetic_energy_j,
     local_polynomial,
     smooth_tracks,
 )
-from fragtrack.tracking import track_points
 from tests.stereo_scene import CENTER_MM, FPS, GRAVITY_MM_S2, ballistic, points_of, rig
 
 N_FRAMES = 300

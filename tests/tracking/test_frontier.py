@@ -18,13 +18,13 @@ import pytest
 
 from fragtrack.config import MotionConfig, ShapeConfig
 from fragtrack.errors import InputError
-from fragtrack.motion import CENTRE, fit_acceleration
 from fragtrack.schema import TRACKS, from_records
-from fragtrack.shape.centre import registered_centres
-from fragtrack.shape.frontier import frontier_centres, register_frontier
 from fragtrack.shape.silhouette import coverage_map
+from fragtrack.stereo.triangulation import triangulate_pixels
 from fragtrack.synth.shapes import rock
-from fragtrack.triangulation import triangulate_pixels
+from fragtrack.tracking.centre import registered_centres
+from fragtrack.tracking.frontier import frontier_centres, register_frontier
+from fragtrack.tracking.motion import CENTRE, fit_acceleration
 from tests.fixtures_cameras import asymmetric_cam0, asymmetric_cam1
 from tests.shape.scenes import contours_of
 

@@ -8,7 +8,7 @@ import pytest
 
 from fragtrack.config import TrackingConfig
 from fragtrack.errors import InputError
-from fragtrack.tracking import estimate_measurement_sigma, track_points
+from fragtrack.tracking.kalman import estimate_measurement_sigma, track_points
 from tests.stereo_scene import CENTER_MM, FPS, GRAVITY_MM_S2, ballistic, points_of, rig
 
 NOISE_PX = 0.1

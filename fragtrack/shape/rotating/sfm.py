@@ -5,7 +5,7 @@ fixed camera, its images are those a camera moving around a still object would t
 over the masked image sequence gives, per frame, the pose of the camera in the object's frame
 (``cam_from_object``) and a sparse point cloud on the object's surface, up to one similarity.
 :mod:`fragtrack.shape.rotating` fixes the scale from the fragment's measured track and carves
-the silhouettes with these poses (:mod:`fragtrack.shape.carving`).
+the silhouettes with these poses (:mod:`fragtrack.shape.rotating.carving`).
 
 Each view is an undistorted pinhole crop around the fragment (:func:`pinhole_crop`) with its
 own intrinsics, which are known and held fixed: the calibration, not SfM, knows the lens.

@@ -38,9 +38,9 @@ import pandas as pd
 
 from fragtrack.camera import pixels_to_normalized
 from fragtrack.errors import InputError
-from fragtrack.motion import CENTRE, SOURCE_FRONTIER, SOURCE_SILHOUETTE
 from fragtrack.records import Camera
 from fragtrack.schema import TRACKS, conform
+from fragtrack.tracking.motion import CENTRE, SOURCE_FRONTIER, SOURCE_SILHOUETTE
 
 _RAW = ["x_raw_mm", "y_raw_mm", "z_raw_mm"]
 DEFAULT_REFERENCES = 20
@@ -424,7 +424,7 @@ def frontier_centres(
 
     The registered positions fix the track's displacements; their constant offset is the
     silhouette centroids' (the mean centre over the measured rows equals the mean raw point,
-    as :func:`fragtrack.shape.centre.centre_track`'s ``silhouette`` level). Measured rows
+    as :func:`fragtrack.tracking.centre.centre_track`'s ``silhouette`` level). Measured rows
     without both whole silhouettes keep their raw point shifted by the correction
     (registered − raw) interpolated in time from the registered frames.
 

@@ -8,8 +8,8 @@ import pytest
 from fragtrack import camera as cam
 from fragtrack.config import StereoConfig
 from fragtrack.errors import InputError
-from fragtrack.stereo import match_detections
-from fragtrack.triangulation import intersect_rays, triangulate_matches, triangulate_pixels
+from fragtrack.stereo.matching import match_detections
+from fragtrack.stereo.triangulation import intersect_rays, triangulate_matches, triangulate_pixels
 from tests.stereo_scene import CENTER_MM, detections_of, rig
 
 

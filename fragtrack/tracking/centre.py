@@ -46,12 +46,12 @@ from scipy.interpolate import CubicSpline
 from fragtrack.camera import distort_normalized
 from fragtrack.config import MotionConfig, ShapeConfig
 from fragtrack.errors import GeometryError, InputError
-from fragtrack.motion import CENTRE, SOURCE_HULL, SOURCE_SILHOUETTE, smooth_tracks
 from fragtrack.records import Camera
 from fragtrack.schema import TRACKS, conform
-from fragtrack.shape.frontier import frontier_centres
 from fragtrack.shape.hull import fragment_hull
-from fragtrack.triangulation import triangulate_pixels
+from fragtrack.stereo.triangulation import triangulate_pixels
+from fragtrack.tracking.frontier import frontier_centres
+from fragtrack.tracking.motion import CENTRE, SOURCE_HULL, SOURCE_SILHOUETTE, smooth_tracks
 
 _RAW = ["x_raw_mm", "y_raw_mm", "z_raw_mm"]
 _SMOOTH = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
@@ -381,7 +381,7 @@ def centre_track(
         The rows (TRACKS) with ``x_centre_mm…`` = :func:`hull_centres` of the raw points and
         ``centre_source`` ``hull`` on measured rows; other rows (coasted, weak) keep the raw
         point and ``silhouette``. The ``*_smooth_*`` columns are left as they were (re-smooth
-        with :func:`fragtrack.motion.smooth_tracks`).
+        with :func:`fragtrack.tracking.motion.smooth_tracks`).
     """
     if level not in LEVELS:
         raise InputError(f"is {level!r}", field="level", expected=f"one of {list(LEVELS)}")
@@ -435,7 +435,7 @@ def registered_centres(
     by a roughly constant fraction per round (measured in ``benchmarks/RESULTS.md``).
 
     With ``shape.hull_centre == "frontier"`` the centres come from
-    :func:`fragtrack.shape.frontier.frontier_centres` instead (no re-cuts; ``level`` is not
+    :func:`fragtrack.tracking.frontier.frontier_centres` instead (no re-cuts; ``level`` is not
     used); a registration it rejects (too few frames, or a correction that changes by more
     than a tenth of the hull's equivalent diameter along the track) leaves the track on its
     silhouette centres.
