@@ -1,21 +1,24 @@
-"""An archive as a Prefect flow: one child experiment run per experiment folder."""
+"""An archive as a Prefect flow: one child experiment run per experiment folder.
+
+The run ends ``Completed`` when every experiment completed, else ``Partial`` (a Completed
+state of that name: one failing experiment never fails the archive, but the run says so).
+"""
 
 from __future__ import annotations
 
-from collections import defaultdict
 from pathlib import Path
 from typing import Any
 
 from prefect import flow
+from prefect.states import Completed, State
 
-from flows.experiment import experiment_id_of, pipeline_config
-from flows.fanout import ExperimentJob, run_experiments
+from flows.experiment import pipeline_config
+from flows.fanout import child_flow_runner, notify
 from fragtrack.errors import ArchiveError
-from fragtrack.io.archive import discover_experiments
-from fragtrack.io.manifest import mark_entry, write_manifest_snapshot
 from fragtrack.io.store import ArtifactStore
-from tasks.artifacts import artifact_key, publish_table
-from tasks.validate import STAGE as VALIDATE
+from fragtrack.steps.archive import archive_jobs, run_archive, summary
+from fragtrack.steps.experiment import ExperimentJob, ExperimentResult
+from tasks.artifacts import Progress, artifact_key, publish_table
 
 
 def archive_path(archive_url: str) -> Path:
@@ -32,35 +35,43 @@ def archive_path(archive_url: str) -> Path:
     return Path(archive_url)
 
 
-def archive_jobs(
-    folders: list[Path], store: ArtifactStore
-) -> tuple[list[ExperimentJob], list[dict[str, Any]]]:
-    """Jobs for the experiment folders; folders whose ids collide are recorded failed."""
-    by_id: dict[str, list[Path]] = defaultdict(list)
-    for folder in folders:
-        by_id[experiment_id_of(folder)].append(folder)
-    jobs, refused = [], []
-    for experiment_id, paths in sorted(by_id.items()):
-        if len(paths) == 1:
-            jobs.append(ExperimentJob(experiment_id, str(paths[0])))
-            continue
-        error = (
-            f"ArchiveError: id {experiment_id!r} is used by several experiments: "
-            f"{[str(p) for p in paths]} (expected an id unique in the archive)"
-        )
-        mark_entry(store, experiment_id, VALIDATE, "failed", error=error, source=str(paths[0]))
-        write_manifest_snapshot(store, experiment_id)
-        for path in paths:
-            refused.append(
-                {
-                    "experiment_id": experiment_id,
-                    "folder": str(path),
-                    "status": "failed",
-                    "error": error,
-                    "cached": False,
-                }
-            )
-    return jobs, refused
+def run_jobs(
+    jobs: list[ExperimentJob],
+    refused: list[ExperimentResult],
+    store: ArtifactStore,
+    config: dict[str, Any] | None,
+    max_concurrent: int | None,
+    *,
+    name: str,
+    description: str,
+    archive: str | None,
+) -> State:
+    """Run the jobs as child flow runs (those that are fresh start none) and publish the
+    experiment table; the flow run's final state with the summary as data."""
+    settings = pipeline_config(config)
+    limit = max_concurrent or settings.orchestration.max_concurrent_experiments
+    progress = Progress(
+        artifact_key(name, "progress"), len(jobs), f"experiments done of {len(jobs)}"
+    )
+
+    def heard(result: ExperimentResult) -> None:
+        progress.advance()
+        notify(result)
+
+    results = run_archive(
+        jobs, store, settings, child_flow_runner(store), max_concurrent=limit, on_result=heard
+    )
+    for result in refused:
+        notify(result)
+    outcome = summary(archive, store.url, [*results, *refused])
+    publish_table(artifact_key(name, "experiments"), outcome["results"], description)
+    if outcome["completed"] == outcome["experiments"]:
+        return Completed(data=outcome)
+    message = (
+        f"{outcome['completed']} of {outcome['experiments']} experiments completed, "
+        f"{outcome['partial']} partial, {outcome['failed']} failed"
+    )
+    return Completed(name="Partial", message=message, data=outcome)
 
 
 @flow(name="fragtrack-archive")
@@ -70,7 +81,7 @@ def archive_flow(
     storage_options: dict[str, Any] | None = None,
     config: dict[str, Any] | None = None,
     max_concurrent: int | None = None,
-) -> dict[str, Any]:
+) -> State:
     """Run every experiment of an archive; one failing experiment never fails the run.
 
     Parameters
@@ -83,43 +94,24 @@ def archive_flow(
     storage_options : dict, optional
         fsspec options of the store.
     config : dict, optional
-        A partial :class:`~fragtrack.config.PipelineConfig` mapping for every experiment.
+        A (partial) :class:`~fragtrack.config.PipelineConfig` mapping for every experiment.
     max_concurrent : int, optional
         Experiments at once (default ``orchestration.max_concurrent_experiments``).
 
     Returns
     -------
-    dict
-        ``archive``, ``store``, counts, and per experiment its id, folder, status and error.
+    State
+        Its data: ``archive``, ``store``, counts, and per experiment its row.
     """
-    settings = pipeline_config(config)
     store = ArtifactStore(store_url, storage_options=storage_options)
-    folders = discover_experiments(archive_path(archive_url))
-    jobs, refused = archive_jobs(folders, store)
-    limit = max_concurrent or settings.orchestration.max_concurrent_experiments
-    results = run_experiments(
+    jobs, refused = archive_jobs(archive_path(archive_url), store)
+    return run_jobs(
         jobs,
+        refused,
         store,
-        config=config,
-        max_concurrent=limit,
-        progress_key=artifact_key("archive-progress"),
+        config,
+        max_concurrent,
+        name="archive",
+        description=f"experiments of {archive_url} → {store_url}",
+        archive=archive_url,
     )
-    results = sorted(results + refused, key=lambda row: (row["experiment_id"], row["folder"]))
-    publish_table(
-        artifact_key("archive-experiments"),
-        results,
-        f"experiments of {archive_url} → {store_url}",
-    )
-    return summary(archive_url, store_url, results)
-
-
-def summary(archive_url: str | None, store_url: str, results: list[dict[str, Any]]) -> dict:
-    """The flow's return value: counts and the per-experiment rows."""
-    return {
-        "archive": archive_url,
-        "store": store_url,
-        "experiments": len(results),
-        "completed": sum(row["status"] == "completed" for row in results),
-        "failed": sum(row["status"] == "failed" for row in results),
-        "results": results,
-    }

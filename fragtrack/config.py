@@ -130,10 +130,6 @@ class SegmentationConfig:
     band of fainter pixels at most ``2 × touching_band_px`` px wide (two blurred edges, ≤ 1 px
     each, and a gap of ~2 px between touching fragments); a wider faint region is a fragment's
     own low-contrast face and keeps its pieces one detection (0: any faint band splits)."""
-    camera_processes: int = 2
-    """Cameras segmented at the same time, each in its own process
-    (:func:`fragtrack.pipeline.track_experiment`); 1: one after the other in this process.
-    Experiments of fewer than ``PARALLEL_MIN_FRAMES`` frames always run in this process."""
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
-"""Prefect tasks: thin wrappers that read inputs from the store, call fragtrack, write outputs.
-
-A task never computes: it loads, calls one library function, saves, and returns a small
-reference (a dict of keys and digests). Only ``tasks/`` and ``flows/`` import Prefect.
+"""The Prefect executor of the declared steps (:mod:`fragtrack.steps`): one task per work
+unit, mapped over chunks and fragments, retried on transient I/O, with progress and result
+artifacts. A task never computes: it runs :func:`fragtrack.steps.execute.execute_unit`. Only
+``tasks/`` and ``flows/`` import Prefect.
 """

@@ -22,23 +22,29 @@ from prefect.artifacts import (
     update_progress_artifact,
 )
 
-from fragtrack.io.manifest import Manifest
+from fragtrack.io.experiment_store import ExperimentStore
+from fragtrack.io.manifest import Manifest, read_manifest
 from fragtrack.io.store import ArtifactStore
+from fragtrack.schema import FRAGMENTS
+from fragtrack.steps.experiment import ExperimentResult
 
-FRAGMENT_COLUMNS = (
-    "track_id",
-    "fragment_id",
-    "status",
-    "volume_bound_mm3",
-    "volume_mm3",
-    "volume_low_mm3",
-    "volume_high_mm3",
-    "mass_g",
-    "speed_mm_s",
-    "speed_m_s",
-    "kinetic_energy_j",
-    "error",
-)
+UNITS = {
+    "mm3": "mm³",
+    "mm2": "mm²",
+    "mm_s2": "mm/s²",
+    "mm_s": "mm/s",
+    "mm": "mm",
+    "g_cm3": "g/cm³",
+    "g": "g",
+    "j": "J",
+    "rad_s": "rad/s",
+    "s": "s",
+    "px": "px",
+}
+"""Column-name unit suffixes (:mod:`fragtrack.schema`) and how a header writes them."""
+SIGNIFICANT_DIGITS = 4
+DASHBOARD_LEFT_OUT = ("experiment_id", "prior_version")
+"""FRAGMENTS columns the dashboard table leaves out (the same in every row)."""
 
 
 def artifact_key(*parts: object) -> str:
@@ -94,6 +100,21 @@ class Progress:
         return percent
 
 
+def header(name: str) -> str:
+    """A column name as a header with its unit: ``volume_lo_mm3`` → ``volume lo (mm³)``."""
+    for suffix in sorted(UNITS, key=len, reverse=True):
+        if name.endswith(f"_{suffix}"):
+            return f"{name[: -len(suffix) - 1].replace('_', ' ')} ({UNITS[suffix]})"
+    return name.replace("_", " ")
+
+
+def rounded(value: Any, digits: int = SIGNIFICANT_DIGITS) -> Any:
+    """A float to ``digits`` significant digits (others as they are)."""
+    if isinstance(value, float) and math.isfinite(value) and value != 0.0:
+        return round(value, digits - 1 - math.floor(math.log10(abs(value))))
+    return value
+
+
 def _cell(value: Any) -> Any:
     if value is None:
         return None
@@ -103,7 +124,9 @@ def _cell(value: Any) -> Any:
         value = value.item()
         if isinstance(value, float) and not math.isfinite(value):
             return None
-    return value if isinstance(value, bool | int | float | str) else str(value)
+    if isinstance(value, float):
+        return rounded(value)
+    return value if isinstance(value, bool | int | str) else str(value)
 
 
 def table_rows(rows: Sequence[Mapping[str, Any]] | pd.DataFrame) -> list[dict[str, Any]]:
@@ -162,6 +185,8 @@ def manifest_markdown(manifest: Manifest) -> str:
                 f"| {stage} | {counts.get('completed', 0)} | {counts.get('failed', 0)} | "
                 f"{counts.get('skipped', 0)} |"
             )
+    if manifest.problems:
+        lines += ["", "## Problems", "", *[f"- {_one_line(p)}" for p in manifest.problems]]
     failed = manifest.failed()
     if failed:
         lines += ["", "## Failures", ""]
@@ -173,22 +198,30 @@ def manifest_markdown(manifest: Manifest) -> str:
     return "\n".join(lines) + "\n"
 
 
-def publish_experiment(store: ArtifactStore, manifest: Manifest) -> dict[str, UUID]:
-    """The markdown summary of an experiment and, when it exists, its table of fragments."""
+def fragments_table(fragments: pd.DataFrame) -> list[dict[str, Any]]:
+    """The dashboard's fragments table: :data:`~fragtrack.schema.FRAGMENTS` columns in schema
+    order (interval and bound included), headers with units, numbers to four digits."""
+    names = [c.name for c in FRAGMENTS.columns if c.name not in DASHBOARD_LEFT_OUT]
+    rows = table_rows(fragments.loc[:, names])
+    return [{header(name): row[name] for name in names} for row in rows]
+
+
+def publish_experiment(store: ArtifactStore, result: ExperimentResult) -> dict[str, UUID]:
+    """The markdown summary of an experiment run and, when this run exported them, its
+    fragments (a failed run never republishes an older run's table as its own)."""
+    manifest = read_manifest(store, result.experiment_id)
     published = {
         "summary": publish_markdown(
-            artifact_key("experiment", manifest.experiment_id),
+            artifact_key("experiment", result.experiment_id),
             manifest_markdown(manifest),
-            f"fragtrack run of {manifest.experiment_id}",
+            f"fragtrack run of {result.experiment_id}: {manifest.status}",
         )
     }
-    key = store.experiment(manifest.experiment_id).fragments
-    if store.exists(key):
-        frame = store.read_table(key)
-        columns = [c for c in FRAGMENT_COLUMNS if c in frame.columns]
-        published["fragments"] = publish_table(
-            artifact_key("fragments", manifest.experiment_id),
-            frame.loc[:, columns] if columns else frame,
-            f"fragments of {manifest.experiment_id}",
+    if result.exported:
+        fragments = ExperimentStore(store, result.experiment_id).read_fragments()
+        published["fragments"] = create_table_artifact(
+            table=fragments_table(fragments),
+            key=artifact_key("fragments", result.experiment_id),
+            description=f"fragments of {result.experiment_id} ({manifest.status})",
         )
     return published

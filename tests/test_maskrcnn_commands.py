@@ -97,9 +97,9 @@ def test_method_maskrcnn_without_weights_names_the_setting(archive, tmp_path, ca
 def test_new_weights_change_the_segmentation_cache_key(weights, tmp_path):
     import dataclasses
 
-    from tasks.segment import network_digest
+    from fragtrack.steps.segment import network_digest
 
-    assert network_digest(PipelineConfig()) == {}
+    assert network_digest(PipelineConfig().segmentation) == {}
     copy = tmp_path / "w.pt"
     shutil.copy(weights, copy)
     segmentation = dataclasses.replace(
@@ -108,11 +108,11 @@ def test_new_weights_change_the_segmentation_cache_key(weights, tmp_path):
         maskrcnn=dataclasses.replace(PipelineConfig().segmentation.maskrcnn, weights=str(copy)),
     )
     settings = dataclasses.replace(PipelineConfig(), segmentation=segmentation)
-    first = network_digest(settings)
+    first = network_digest(settings.segmentation)
     assert first == {"maskrcnn_weights": read_weights(copy).digest}
     retrained = dataclasses.replace(read_weights(copy), training={"iterations": 7})
     write_weights(copy, retrained)
-    assert network_digest(settings) != first
+    assert network_digest(settings.segmentation) != first
 
 
 @pytest.mark.xdist_group("prefect")

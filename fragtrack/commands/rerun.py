@@ -1,11 +1,27 @@
-"""``fragtrack rerun STORE [--failed]``: run again what the store's manifests record as failed."""
+"""``fragtrack rerun STORE``: run again what a store's manifests record as failed or partial.
+
+Each experiment reruns with the settings its run recorded (the Mask R-CNN weights, a
+``--config`` file's values): to change a setting, start a new ``fragtrack run`` with it. Units
+whose entries are fresh come from the store, so only what failed, and what reads it, runs.
+A path that is not a fragtrack store is refused, never created.
+Exit codes: :mod:`fragtrack.commands.outcome`.
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
+
+from tqdm import tqdm
+
+from fragtrack.commands.outcome import exit_code, result_lines
+from fragtrack.commands.prefect_run import call_flow
+from fragtrack.config import PipelineConfig
+from fragtrack.io.store import ArtifactStore
+from fragtrack.steps.archive import in_process_runner, rerun_jobs, run_archive, summary
 
 NAME = "rerun"
-HELP = "rerun the experiments and fragments of a store that failed (Prefect)"
+HELP = "rerun the experiments and fragments of a store that failed, with their recorded settings"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -14,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--failed",
         action="store_true",
         default=True,
-        help="only what failed (the default; finished work comes from the cache)",
+        help="only what failed or is partial (the default; finished work comes from the store)",
     )
     parser.add_argument(
         "--all", dest="failed", action="store_false", help="every experiment in the store"
@@ -24,20 +40,41 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="also entries left running or pending by a crashed worker",
     )
+    parser.add_argument(
+        "--in-process", action="store_true", help="run without Prefect, in this process"
+    )
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def run(args: argparse.Namespace) -> int:
-    from flows.rerun import rerun_flow  # Prefect only where a command runs on it
-
-    summary = rerun_flow(
-        store_url=str(args.store),
-        failed_only=args.failed,
-        include_unfinished=args.include_unfinished,
+    store = ArtifactStore(args.store, create=False)
+    jobs, unknown = rerun_jobs(
+        store, failed_only=args.failed, include_unfinished=args.include_unfinished
     )
-    for row in summary["results"]:
-        line = f"{row['experiment_id']}: {row['status']}"
-        if row.get("error"):
-            line += f": {row['error']}"
+    if args.in_process or not jobs:
+        with tqdm(
+            total=len(jobs), unit="experiment", desc="rerun", file=sys.stderr, disable=args.quiet
+        ) as bar:
+            results = run_archive(
+                jobs,
+                store,
+                PipelineConfig(),
+                in_process_runner(store, quiet=args.quiet),
+                on_result=lambda _: bar.update(1),
+            )
+        outcome = summary(None, store.url, [*results, *unknown])
+    else:
+        from flows.rerun import rerun_flow  # Prefect only where a command runs on it
+
+        state = call_flow(
+            lambda: rerun_flow(
+                store_url=str(args.store),
+                failed_only=args.failed,
+                include_unfinished=args.include_unfinished,
+                return_state=True,
+            )
+        )
+        outcome = state.result()
+    for line in result_lines(outcome):
         print(line)
-    print(f"{summary['completed']} of {summary['experiments']} rerun experiments completed")
-    return 1 if summary["failed"] else 0
+    return exit_code(outcome)

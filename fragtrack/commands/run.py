@@ -1,8 +1,11 @@
 """``fragtrack run ARCHIVE --store DIR``: every experiment of an archive through every stage.
 
 By default the archive flow runs on Prefect (its ephemeral mode needs no server; with
-``PREFECT_API_URL`` set it reports to that server and its dashboard). ``--in-process`` runs the
-same library steps in this process, without Prefect, with a progress bar.
+``PREFECT_API_URL`` set it reports to that server and its dashboard). ``--in-process`` runs
+the same steps in this process, without Prefect, with progress bars. Either way the store,
+manifest and cache are the same, so one can continue what the other began. An archive whose
+experiments are all fresh is answered from the store, with no server started.
+Exit codes: :mod:`fragtrack.commands.outcome`.
 """
 
 from __future__ import annotations
@@ -10,17 +13,23 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import time
 from pathlib import Path
 
 from tqdm import tqdm
 
+from fragtrack.commands.outcome import exit_code, result_lines
+from fragtrack.commands.prefect_run import call_flow
 from fragtrack.config import PipelineConfig, config_to_dict, load_config
-from fragtrack.errors import FragtrackError
-from fragtrack.io.archive import discover_experiments, open_archive
+from fragtrack.errors import InputError
 from fragtrack.io.store import ArtifactStore
-from fragtrack.pipeline import check_segmentation, save_tracking, track_experiment
-from fragtrack.reconstruction import experiment_report, reconstruct_fragments
+from fragtrack.steps.archive import (
+    archive_jobs,
+    fresh_results,
+    in_process_runner,
+    run_archive,
+    summary,
+)
+from fragtrack.steps.segment import check_segmentation
 
 NAME = "run"
 HELP = "run every experiment of an archive and write the results to a store"
@@ -43,54 +52,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def run_in_process(
-    archive: str, store: ArtifactStore, config: PipelineConfig, *, quiet: bool = False
-) -> list[tuple[str, str]]:
-    """Run the archive here; returns ``(experiment, error)`` of every experiment that failed."""
-    failed: list[tuple[str, str]] = []
-    entries = open_archive(archive)
-    for entry in entries:
-        if not entry.ok or entry.experiment is None:
-            failed.append((str(entry.folder), str(entry.error)))
-            continue
-        experiment = entry.experiment
-        frames = len(experiment.frame_numbers) * min(2, len(experiment.camera_ids))
-        try:
-            durations: dict[str, float] = {}
-            start = time.perf_counter()
-            with tqdm(
-                total=frames, unit="frame", desc=experiment.id, file=sys.stderr, disable=quiet
-            ) as bar:
-                result = track_experiment(
-                    experiment,
-                    config,
-                    chunk_size=config.orchestration.frame_chunk,
-                    progress=bar.update,
-                )
-            save_tracking(store, result)
-            durations["tracking"] = time.perf_counter() - start
-            start = time.perf_counter()
-            n_tracks = int(result.tracks["track_id"].nunique()) if len(result.tracks) else 0
-            with tqdm(
-                total=n_tracks, unit="fragment", desc="shape", file=sys.stderr, disable=quiet
-            ) as bar:
-                fragments = reconstruct_fragments(store, experiment, config, progress=bar.update)
-            durations["shape"] = time.perf_counter() - start
-            store.write_text(
-                store.experiment(experiment.id).report,
-                experiment_report(experiment, fragments, result.problems, durations),
-            )
-        except FragtrackError as exc:  # one failing experiment never fails the archive run
-            failed.append((experiment.id, str(exc)))
-            continue
-        for problem in result.problems:
-            print(f"{experiment.id}: {problem}", file=sys.stderr)
-    return failed
-
-
-def run(args: argparse.Namespace) -> int:
+def settings_of(args: argparse.Namespace) -> PipelineConfig:
+    """The run's settings: defaults, the YAML file, then the options."""
     config = load_config(args.config) if args.config else PipelineConfig()
     if args.max_concurrent is not None:
+        if args.max_concurrent < 1:
+            raise InputError(
+                f"is {args.max_concurrent}", field="--max-concurrent", expected="at least 1"
+            )
         config = dataclasses.replace(
             config,
             orchestration=dataclasses.replace(
@@ -107,38 +76,54 @@ def run(args: argparse.Namespace) -> int:
         )
         config = dataclasses.replace(config, segmentation=segmentation)
     check_segmentation(config.segmentation)  # a bad weights file stops here, not per experiment
-    if args.in_process:
-        failed = run_in_process(args.archive, ArtifactStore(args.store), config, quiet=args.quiet)
-        for name, error in failed:
-            print(f"failed: {name}: {error}")
-        print(f"results: {args.store}")
-        return 1 if failed else 0
+    return config
 
-    from flows.archive import archive_flow, archive_path  # Prefect only where a command runs
+
+def run(args: argparse.Namespace) -> int:
+    settings = settings_of(args)
+    store = ArtifactStore(args.store)
+    jobs, refused = archive_jobs(args.archive, store)
+    if not jobs and not refused:
+        raise InputError("holds no experiment", path=args.archive, expected="experiment.yaml")
+    fresh = fresh_results(jobs, store, settings)
+    if len(fresh) == len(jobs) and not refused:  # nothing to do: no server, no flow
+        outcome = summary(str(args.archive), store.url, list(fresh.values()))
+    elif args.in_process:
+        with tqdm(
+            total=len(jobs), unit="experiment", desc="archive", file=sys.stderr, disable=args.quiet
+        ) as bar:
+            results = run_archive(
+                jobs,
+                store,
+                settings,
+                in_process_runner(store, quiet=args.quiet),
+                on_result=lambda _: bar.update(1),
+            )
+        outcome = summary(str(args.archive), store.url, [*results, *refused])
+    else:
+        outcome = _on_prefect(args, settings, len(jobs) + len(refused))
+    for line in result_lines(outcome):
+        print(line)
+    return exit_code(outcome)
+
+
+def _on_prefect(args: argparse.Namespace, settings: PipelineConfig, total: int) -> dict:
+    from flows.archive import archive_flow  # Prefect only where a command runs on it
     from flows.fanout import experiment_listener
 
-    total = len(discover_experiments(archive_path(str(args.archive))))
     with (
         tqdm(
             total=total, unit="experiment", desc="archive", file=sys.stderr, disable=args.quiet
         ) as bar,
-        experiment_listener(lambda row: bar.update(1)),
+        experiment_listener(lambda _: bar.update(1)),
     ):
-        summary = archive_flow(
-            archive_url=str(args.archive),
-            store_url=str(args.store),
-            config=config_to_dict(config),
+        state = call_flow(
+            lambda: archive_flow(
+                archive_url=str(args.archive),
+                store_url=str(args.store),
+                config=config_to_dict(settings),
+                max_concurrent=args.max_concurrent,
+                return_state=True,
+            )
         )
-        bar.update(max(total - bar.n, 0))  # experiments refused before they ran
-    for row in summary["results"]:
-        line = f"{row['experiment_id']}: {row['status']}"
-        if row.get("cached"):
-            line += " (cached)"
-        if row.get("error"):
-            line += f": {row['error']}"
-        print(line)
-    print(
-        f"{summary['completed']} of {summary['experiments']} experiments completed; "
-        f"results: {args.store}"
-    )
-    return 1 if summary["failed"] else 0
+    return state.result()

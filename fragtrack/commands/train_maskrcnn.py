@@ -23,7 +23,7 @@ from fragtrack.config import MaskRCNNTrainConfig, PipelineConfig, load_config
 from fragtrack.errors import FragtrackError, InputError
 from fragtrack.io.archive import discover_experiments, open_experiment
 from fragtrack.io.maskrcnn_weights import read_weights, write_weights
-from fragtrack.pipeline import maskrcnn_training_crops
+from fragtrack.steps.segment import maskrcnn_training_crops
 
 NAME = "train-maskrcnn"
 HELP = "train the Mask R-CNN on labelled frames of experiments and write its weights"

@@ -65,6 +65,8 @@ from fragtrack.io.store import ArtifactNotFoundError, ArtifactStore, check_exper
 
 Status = Literal["pending", "running", "completed", "failed", "skipped"]
 STATUSES: tuple[str, ...] = get_args(Status)
+ExperimentStatus = Literal["pending", "running", "completed", "partial", "failed"]
+"""An experiment's status: ``partial`` when only fragments failed (the others are good)."""
 DigestMode = Literal["stat", "head", "content"]
 HEAD_BYTES = 64 * 1024
 SIDECAR_SUFFIXES = (".cihx", ".cih")
@@ -109,8 +111,14 @@ def digest_value(value: Any) -> str:
     return hashlib.sha256(canonical_json(value).encode()).hexdigest()
 
 
-def cache_key(stage: str, code_version: str, config: Any, input_digests: Mapping[str, str]) -> str:
-    """The cache key of one run of a stage.
+def cache_key(
+    stage: str,
+    code_version: str,
+    config: Any,
+    input_digests: Mapping[str, str],
+    unit: Mapping[str, Any] | None = None,
+) -> str:
+    """The cache key of one run of a stage on one unit of work.
 
     Parameters
     ----------
@@ -123,18 +131,27 @@ def cache_key(stage: str, code_version: str, config: Any, input_digests: Mapping
     input_digests : mapping of str to str
         A digest per named input (:func:`digest_table`, :func:`digest_path`, or an upstream
         entry's output digests).
+    unit : mapping, optional
+        What the run works on (a fragment id, a camera and its frames): two units of the
+        same stage never share a key, even with equal inputs.
 
     Returns
     -------
     str
-        64 hex digits: equal exactly when all four are equal.
+        64 hex digits: equal exactly when all five are equal.
     """
     if not isinstance(stage, str) or not stage:
         raise StoreError(f"stage is {stage!r}; expected a non-empty string")
     if not isinstance(code_version, str):
         raise StoreError(f"code_version is {code_version!r}; expected a string")
     return digest_value(
-        {"stage": stage, "code_version": code_version, "config": config, "inputs": input_digests}
+        {
+            "stage": stage,
+            "code_version": code_version,
+            "config": config,
+            "inputs": input_digests,
+            "unit": unit or {},
+        }
     )
 
 
@@ -341,8 +358,12 @@ class ManifestEntry:
     cache_key: str | None = None
     source: str | None = None
     worker: str | None = None
+    problems: tuple[str, ...] = ()
+    """What the stage found wrong but worked around (skipped frames, one-view detections, a
+    turning fragment without SfM...): the library's warnings while it ran."""
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "problems", tuple(str(p) for p in self.problems))
         check_experiment_id(self.experiment_id)
         _check_stage(self.stage)
         _check_fragment(self.fragment_id)
@@ -401,20 +422,28 @@ def fresh_entry(
     fragment_id: int | None,
     key: str,
 ) -> ManifestEntry | None:
-    """The entry if it completed with cache key ``key`` and all its outputs are still stored.
+    """The entry if it completed with cache key ``key`` and every output it recorded is
+    still stored with the digest it recorded.
 
-    This is the cache check: a stage whose entry is fresh need not run again. Outputs are
-    checked for existence, not re-hashed (that would read every artifact).
+    This is the cache check: a stage whose entry is fresh need not run again; a deleted or
+    changed output makes it stale (:meth:`ArtifactStore.stored_digest`).
     """
     entry = read_entry(store, experiment_id, stage, fragment_id)
     if entry is None or entry.status != "completed" or entry.cache_key != key:
         return None
-    if len(entry.outputs) <= _LOOKUPS_BEFORE_LISTING:
-        present = all(store.exists(output) for output in entry.outputs)
-    else:  # one listing instead of a request per output (an object store's HEADs add up)
+    return entry if outputs_intact(store, entry.outputs, experiment_id) else None
+
+
+def outputs_intact(store: ArtifactStore, outputs: Mapping[str, str], experiment_id: str) -> bool:
+    """Whether every key of ``outputs`` is stored with its recorded SHA-256."""
+    if len(outputs) > _LOOKUPS_BEFORE_LISTING:  # one listing, not a request per output
         stored = set(store.list(experiment_id))
-        present = all(output in stored or store.exists(output) for output in entry.outputs)
-    return entry if present else None
+        if any(key not in stored for key in outputs):
+            return False
+    try:
+        return all(store.stored_digest(key) == digest for key, digest in outputs.items())
+    except ArtifactNotFoundError:
+        return False
 
 
 @dataclass(frozen=True)
@@ -448,14 +477,28 @@ class Manifest:
         return tuple(e for e in self.entries if e.status == "failed")
 
     @property
-    def status(self) -> Status:
-        """``failed`` if any entry failed, ``running`` if any runs, ``pending`` if any waits or
-        there are none, else ``completed``."""
+    def status(self) -> ExperimentStatus:
+        """``failed`` if an experiment-level entry failed, ``running`` if any runs,
+        ``pending`` if any waits or there are none, ``partial`` if only fragments failed,
+        else ``completed``."""
+        if any(e.status == "failed" for e in self.stages):
+            return "failed"
         statuses = {e.status for e in self.entries}
-        for status in ("failed", "running", "pending"):
+        for status in ("running", "pending"):
             if status in statuses:
                 return status  # type: ignore[return-value]
+        if "failed" in statuses:
+            return "partial"
         return "completed" if statuses else "pending"
+
+    @property
+    def problems(self) -> tuple[str, ...]:
+        """Every entry's problems, stage by stage (a fragment's prefixed with its id)."""
+        lines = []
+        for entry in self.entries:
+            where = "" if entry.fragment_id is None else f"fragment {entry.fragment_id}: "
+            lines.extend(f"{where}{problem}" for problem in entry.problems)
+        return tuple(lines)
 
     @property
     def source(self) -> str | None:
@@ -478,6 +521,7 @@ class Manifest:
             "code_versions": sorted({e.code_version for e in self.entries if e.code_version}),
             "stages": {entry.stage: entry.to_dict() for entry in self.stages},
             "fragments": fragments,
+            "problems": list(self.problems),
         }
 
 
@@ -511,6 +555,20 @@ def write_manifest_snapshot(store: ArtifactStore, experiment_id: str) -> Manifes
     return manifest
 
 
+def prune_entries(
+    store: ArtifactStore, experiment_id: str, keep: set[tuple[str, int | None]]
+) -> list[ManifestEntry]:
+    """Remove the entries of ``experiment_id`` whose (stage, fragment) is not in ``keep``:
+    units an earlier run had and this one does not (a fragment no longer tracked, a chunk of
+    another chunk size), so that their old status no longer counts. Returns them."""
+    removed = []
+    for entry in read_manifest(store, experiment_id).entries:
+        if (entry.stage, entry.fragment_id) not in keep:
+            store.delete(entry.key)
+            removed.append(entry)
+    return removed
+
+
 def experiments_in_store(store: ArtifactStore) -> list[str]:
     """The ids of every experiment that has manifest entries in ``store``, sorted."""
     ids = set()
@@ -530,6 +588,7 @@ class StageRecorder:
     def __init__(self, store: ArtifactStore) -> None:
         self._store = store
         self.outputs: dict[str, str] = {}
+        self.problems: list[str] = []
 
     def output(self, key: str, digest: str | None = None) -> None:
         """Record that the stage wrote ``key`` (its digest is read back when not given)."""
@@ -592,6 +651,7 @@ def record_stage(
             error=f"{type(exc).__name__}: {exc}",
             traceback=traceback.format_exc(),
             outputs=dict(recorder.outputs),
+            problems=tuple(recorder.problems),
         )
         write_entry(store, failed)
         raise
@@ -603,6 +663,7 @@ def record_stage(
             ended_at=_now(),
             duration_s=time.perf_counter() - clock,
             outputs=dict(recorder.outputs),
+            problems=tuple(recorder.problems),
         ),
     )
 

@@ -63,6 +63,7 @@ OBJECT_STORE_PROTOCOLS = frozenset({"s3", "s3a", "gs", "gcs", "az", "abfs", "adl
 TABLE_NAMES = ("detections", "matches", "points", "tracks", "fragments")
 
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_LOCAL_DIGESTS: dict[tuple[str, int, int, int], str] = {}
 
 
 class ArtifactNotFoundError(StoreError, FileNotFoundError):
@@ -221,6 +222,9 @@ class ArtifactStore:
     storage_options : dict, optional
         Passed to the fsspec filesystem (for S3: ``endpoint_url``, ``key``, ``secret``,
         ``client_kwargs``...). See the module docstring for ``FRAGTRACK_S3_ENDPOINT``.
+    create : bool
+        Create a missing local folder (False: a missing folder is a :class:`StoreError`, for
+        commands that read an existing store).
 
     Notes
     -----
@@ -229,7 +233,13 @@ class ArtifactStore:
     :class:`ArtifactNotFoundError`); the original exception is the ``__cause__``.
     """
 
-    def __init__(self, url: str | os.PathLike[str], *, storage_options: dict | None = None) -> None:
+    def __init__(
+        self,
+        url: str | os.PathLike[str],
+        *,
+        storage_options: dict | None = None,
+        create: bool = True,
+    ) -> None:
         if isinstance(url, os.PathLike):
             url = os.fspath(url)
         if not isinstance(url, str) or not url.strip():
@@ -245,6 +255,10 @@ class ArtifactStore:
         self.protocol = fsspec.utils.get_protocol(url)
         self.local = isinstance(fs, LocalFileSystem)
         self.root = root.rstrip("/") if root not in ("/", "") else root
+        if self.local and not create and not Path(self.root).is_dir():
+            raise StoreError(
+                f"store folder {self.root} does not exist (expected a fragtrack store)"
+            )
         if self.local:
             try:
                 Path(self.root).mkdir(parents=True, exist_ok=True)
@@ -370,6 +384,33 @@ class ArtifactStore:
     def digest(self, key: str) -> str:
         """The SHA-256 (hex) of the artifact at ``key`` (reads it)."""
         return sha256_hex(self.read_bytes(key))
+
+    def stored_digest(self, key: str) -> str:
+        """:meth:`digest`, remembered per process for a local file while its size and
+        modification time stay (a cache check reads each output once, not once per check).
+
+        Raises
+        ------
+        ArtifactNotFoundError
+            Nothing is stored at ``key``.
+        """
+        if not self.local:
+            return self.digest(key)
+        path = self.path(key)
+        try:
+            info = os.stat(path)
+        except FileNotFoundError as exc:
+            raise ArtifactNotFoundError(key, self.url) from exc
+        except OSError as exc:
+            raise StoreError(f"{self.url}: cannot look up '{key}': {exc}") from exc
+        stamp = (path, info.st_size, info.st_mtime_ns, info.st_ino)
+        digest = _LOCAL_DIGESTS.get(stamp)
+        if digest is None:
+            digest = self.digest(key)
+            if len(_LOCAL_DIGESTS) > 100_000:
+                _LOCAL_DIGESTS.clear()
+            _LOCAL_DIGESTS[stamp] = digest
+        return digest
 
     # -- text, JSON, tables ----------------------------------------------------------------
 

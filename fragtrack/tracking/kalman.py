@@ -337,7 +337,7 @@ def track_points(
         Default: the points' experiment id.
     partial : (N,) bool ndarray, optional
         Per row of ``points``: one of its detections is only part of a silhouette (an
-        instance split from overlapping fragments, :func:`fragtrack.pipeline.
+        instance split from overlapping fragments, :func:`fragtrack.steps.track.
         partial_detections`). Such points are treated like those of merged blobs.
 
     Returns

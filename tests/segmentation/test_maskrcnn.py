@@ -213,7 +213,7 @@ def test_device_names_are_checked():
 def test_instances_that_touch_are_partial_and_their_points_weak():
     import pandas as pd
 
-    from fragtrack.pipeline import partial_detections
+    from fragtrack.steps.track import partial_detections
 
     def square(u0, v0, size=10.0):
         return [u0, v0, u0 + size, v0, u0 + size, v0 + size, u0, v0 + size]

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from fragtrack.errors import ArchiveError
-from tasks.experiments import open_for_step
+from fragtrack.steps.opened import open_for_step
 from tests.flows.tiny_archive import FRAMES, write_experiment, write_frames
 
 

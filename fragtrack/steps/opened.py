@@ -1,6 +1,6 @@
 """An experiment folder opened once per task thread, not once per step.
 
-Each step of an experiment run (:mod:`tasks.steps`) gets the folder's path and used to open
+Each step of an experiment run (:mod:`fragtrack.steps`) gets the folder's path and used to open
 it itself: parse ``experiment.yaml`` and the calibration, list the frames — 17 ms on a small
 synthetic experiment, nine times per experiment where the in-process path opens it once.
 :func:`open_for_step` keeps the opened experiment per thread (a frame source such as a video

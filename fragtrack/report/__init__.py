@@ -1,0 +1,1 @@
+"""What a person reads or takes away: the experiment report (:mod:`.experiment`)."""

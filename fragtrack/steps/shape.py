@@ -1,0 +1,224 @@
+"""The shape step of one fragment: hull (or SfM), volume, mass, GLB, re-centred track rows.
+
+For one track it builds the two-view hull, the volume bound and estimate, the mass and the
+motion figures (:mod:`fragtrack.shape.reconstruct`) and writes the fragment's mesh, its row of
+the fragments table and, where a hull or SfM gives its centre of mass, its track rows
+re-smoothed from those centres (:mod:`fragtrack.tracking.centre`; the row's volume and mesh
+stay the first hull's).
+
+A fragment that turns (``shape.sfm``, :func:`fragtrack.shape.rotating.reconstruct.spin_evidence`)
+is reconstructed by SfM instead (``docs/sfm.md``). When SfM fails, it gets the two-view hull of
+one instant: the hulls of several instants of a turning fragment would cut each other below
+it, and the hull-centre correction assumes that it does not turn.
+
+An error in a fragment fails that fragment's unit only (recorded with its traceback); the
+export writes it into the fragments table with status ``failed``.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+
+from fragtrack.config import MotionConfig, ShapeConfig
+from fragtrack.errors import FrameReadError, GeometryError
+from fragtrack.io.archive import Experiment
+from fragtrack.io.experiment_store import ExperimentStore, Outputs, TrackingTables
+from fragtrack.io.meshes import mesh_to_glb
+from fragtrack.records import Camera
+from fragtrack.schema import FRAGMENTS, from_records
+from fragtrack.shape.prior import ShapePrior, shipped_prior
+from fragtrack.shape.reconstruct import FragmentInputs, fragment_inputs, reconstruct_fragment
+from fragtrack.shape.rotating.reconstruct import (
+    RotatingResult,
+    reconstruct_rotating,
+    rotating_row,
+    sfm_centre_rows,
+    spin_evidence,
+)
+from fragtrack.steps.declared import Step, StepContext
+from fragtrack.steps.track import tracking_cameras
+from fragtrack.tracking.centre import registered_centres
+from fragtrack.tracking.motion import kinetic_energy_j, smooth_tracks
+
+log = logging.getLogger(__name__)
+
+
+def reconstruct_one(
+    outputs: ExperimentStore,
+    experiment: Experiment,
+    tables: TrackingTables,
+    track_id: int,
+    shape: ShapeConfig,
+    motion: MotionConfig,
+    prior: ShapePrior,
+) -> tuple[dict[str, object], Outputs]:
+    """Reconstruct one fragment; write its GLB and re-centred track rows.
+
+    Returns
+    -------
+    row : dict
+        The fragment's :data:`~fragtrack.schema.FRAGMENTS` row.
+    written : dict
+        ``{key: sha256}`` of the mesh and track rows written.
+    """
+    cam_a, cam_b = tracking_cameras(experiment)
+    cameras = {cam_a.camera_id: cam_a, cam_b.camera_id: cam_b}
+    written: Outputs = {}
+    inputs = fragment_inputs(
+        track_id, tables.tracks, tables.detections, tables.points, tuple(cameras)
+    )
+    evidence = _turns(inputs, cameras, shape)
+    turning = bool(np.isfinite(evidence) and evidence > shape.sfm.spin_evidence)
+    rotating = _rotating(experiment, inputs, cameras, shape, track_id, evidence)
+    if rotating is not None:
+        row = rotating_row(
+            rotating,
+            experiment.density_g_cm3,
+            inputs.speed_mm_s,
+            experiment_id=experiment.experiment_id,
+            track_id=track_id,
+        )
+        mesh = rotating.mesh
+    else:
+        if turning:
+            log.warning(
+                "turns (area spread %.2f) without SfM: it gets the two-view hull of one instant",
+                evidence,
+            )
+        # the hulls of several instants of a turning fragment cut each other below it
+        config = replace(shape, max_frames=1) if turning else shape
+        row, mesh = reconstruct_fragment(
+            inputs,
+            cameras,
+            experiment.density_g_cm3,
+            experiment_id=experiment.experiment_id,
+            track_id=track_id,
+            config=config,
+            prior=prior,
+        )
+    if mesh is not None:
+        extras: dict[str, object] = {
+            "frames_used": row["frames_used"],
+            "volume_bound_mm3": row["volume_bound_mm3"],
+            "volume_mm3": row["volume_mm3"],
+            "object_frame": "origin at the track position of reference_frame",
+            "reference_frame": row["reference_frame"],
+        }
+        if rotating is not None:
+            extras.update(
+                sfm_camera=rotating.camera_id,
+                spin_rad_s=rotating.spin_rad_s,
+                sfm_views=rotating.attempted,
+                reprojection_error_px=rotating.reprojection_error_px,
+                scale_residual_mm=rotating.scale_residual_mm,
+            )
+        glb = mesh_to_glb(
+            mesh,
+            fragment_id=track_id,
+            experiment_id=experiment.experiment_id,
+            method="sfm_carving" if rotating is not None else f"visual_hull_{row['method']}",
+            extras=extras,
+        )
+        written.update(outputs.write_mesh(track_id, glb))
+    registered = None
+    track_rows = tables.tracks[tables.tracks["track_id"] == track_id]
+    if rotating is not None:
+        registered = (smooth_tracks(sfm_centre_rows(track_rows, rotating), motion),)
+    elif mesh is not None and shape.hull_centre != "off" and not turning:
+        registered = registered_centres(
+            track_rows,
+            inputs.contours_by_frame,
+            inputs.positions_mm,
+            cameras,
+            shape=shape,
+            motion=motion,
+            rounds=shape.centre_rounds,
+            relaxation=shape.centre_relaxation,
+            level="hull" if shape.hull_centre == "full" else "silhouette",
+            mesh=mesh,
+        )
+    if registered is not None:
+        written.update(outputs.write_centred_track(track_id, registered[0]))
+        _update_motion(row, registered[0])
+    return row, written
+
+
+def _turns(inputs: FragmentInputs, cameras: dict[str, Camera], shape: ShapeConfig) -> float:
+    """The fragment's spin evidence, NaN when SfM is off or there are too few frames."""
+    if shape.sfm.mode == "never":
+        return float("nan")
+    return spin_evidence(inputs.contours_by_frame, inputs.positions_mm, cameras)
+
+
+def _rotating(
+    experiment: Experiment,
+    inputs: FragmentInputs,
+    cameras: dict[str, Camera],
+    shape: ShapeConfig,
+    track_id: int,
+    evidence: float,
+) -> RotatingResult | None:
+    """SfM of a fragment that turns (``shape.sfm``); None for one that does not, or when SfM
+    fails (the reason is logged: a problem of the fragment's step)."""
+    sfm = shape.sfm
+    if not np.isfinite(evidence) or evidence <= sfm.spin_evidence:
+        return None
+    sources = {camera_id: experiment.frames(camera_id) for camera_id in cameras}
+    try:
+        return reconstruct_rotating(
+            inputs.contours_by_frame,
+            inputs.positions_mm,
+            cameras,
+            lambda camera_id, frame: sources[camera_id].read(frame),
+            min(source.bit_depth for source in sources.values()),
+            experiment.fps,
+            sfm,
+            pixel_band_px=shape.pixel_band_px,
+        )
+    except (GeometryError, FrameReadError) as exc:
+        log.warning("SfM failed (track %s): %s", track_id, exc)
+        return None
+
+
+def _update_motion(row: dict[str, object], rows: pd.DataFrame) -> None:
+    """Speed (mean over the measured frames) and kinetic energy of a row from track rows."""
+    measured = rows[rows["status"] == "measured"]
+    velocity = measured[["vx_smooth_mm_s", "vy_smooth_mm_s", "vz_smooth_mm_s"]]
+    speeds = np.linalg.norm(velocity.to_numpy(np.float64), axis=1)
+    speeds = speeds[np.isfinite(speeds)]
+    speed = float(np.mean(speeds)) if len(speeds) else float("nan")
+    row["speed_mm_s"] = speed
+    mass = float(row["mass_g"])  # type: ignore[arg-type]
+    finite = np.isfinite(mass) and np.isfinite(speed)
+    row["kinetic_energy_j"] = float(kinetic_energy_j(mass, speed)) if finite else float("nan")
+
+
+def shape_fragment_action(
+    context: StepContext, *, fragment_id: int, shape: ShapeConfig, motion: MotionConfig
+) -> Outputs:
+    """Reconstruct one fragment; write its row, mesh and re-centred track rows."""
+    outputs = context.outputs
+    row, written = reconstruct_one(
+        outputs,
+        context.experiment(),
+        outputs.read_tracking(),
+        fragment_id,
+        shape,
+        motion,
+        shipped_prior(),
+    )
+    outputs.delete_fragment_outputs(fragment_id, keep=written)  # an earlier run's, not ours
+    return {**written, **outputs.write_fragment_row(fragment_id, from_records([row], FRAGMENTS))}
+
+
+SHAPE = Step("shape", "fragment", ("shape", "motion"), shape_fragment_action)
+
+
+def fragment_rows(outputs: ExperimentStore, fragment_ids: list[int]) -> pd.DataFrame:
+    """The stored rows of these fragments, one table."""
+    tables = [t for t in outputs.read_fragment_rows(fragment_ids) if len(t)]
+    return pd.concat(tables, ignore_index=True) if tables else from_records([], FRAGMENTS)
