@@ -11,6 +11,10 @@ import httpx
 from fragtrack.errors import InputError, StoreError
 from fragtrack.io.store import ArtifactNotFoundError
 
+PERMANENT_ERRNOS = frozenset(
+    {errno.EISDIR, errno.ENOTDIR, errno.EACCES, errno.EPERM, errno.EROFS, errno.ENAMETOOLONG}
+)
+"""A store error caused by one of these fails at once: a second try meets it again."""
 TRANSIENT_ERRNOS = frozenset(
     {errno.EIO, errno.EAGAIN, errno.EBUSY, errno.ETIMEDOUT, errno.ECONNRESET, errno.ECONNREFUSED}
 )
@@ -23,7 +27,7 @@ def is_transient(exc: BaseException | None) -> bool:
     if exc is None or isinstance(exc, ArtifactNotFoundError | InputError):
         return False
     if isinstance(exc, StoreError):
-        return True
+        return not _permanent_cause(exc)
     if isinstance(exc, ConnectionError | TimeoutError):
         return True
     if isinstance(exc, httpx.HTTPStatusError):  # the Prefect API overloaded (503) or down
@@ -31,6 +35,15 @@ def is_transient(exc: BaseException | None) -> bool:
     if isinstance(exc, httpx.TransportError):
         return True
     return isinstance(exc, OSError) and exc.errno in TRANSIENT_ERRNOS
+
+
+def _permanent_cause(exc: BaseException) -> bool:
+    cause = exc.__cause__
+    while cause is not None:
+        if isinstance(cause, OSError) and cause.errno in PERMANENT_ERRNOS:
+            return True
+        cause = cause.__cause__
+    return False
 
 
 def _exception_of(state: Any) -> BaseException | None:

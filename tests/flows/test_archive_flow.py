@@ -19,11 +19,12 @@ from flows.archive import archive_flow
 from flows.experiment import experiment_flow
 from flows.fanout import experiment_listener
 from flows.rerun import rerun_flow
-from fragtrack.config import OrchestrationConfig
+from fragtrack.config import OrchestrationConfig, PipelineConfig
 from fragtrack.errors import ArchiveError, StoreError
 from fragtrack.io.manifest import read_entry, read_manifest
 from fragtrack.io.store import ArtifactStore
-from tasks.steps import submit_step
+from fragtrack.steps.declared import Step, StepContext
+from tasks.executor import PrefectExecutor
 from tests.flows.prefect_api import child_flow_runs, task_states
 from tests.flows.tiny_archive import FRAMES, write_experiment, write_frames
 
@@ -44,7 +45,8 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
     state = archive_flow(
         archive_url=str(archive), store_url=store_url, max_concurrent=2, return_state=True
     )
-    assert state.is_completed()  # the failed experiment does not fail the archive run
+    # the failed experiment does not fail the archive run, but the run says it is partial
+    assert state.is_completed() and state.name == "Partial"
     result = state.result()
     assert (result["experiments"], result["completed"], result["failed"]) == (3, 2, 1)
     rows = {row["experiment_id"]: row for row in result["results"]}
@@ -73,7 +75,7 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
     for name in (*names, "tracks"):
         assert len(store.read_table(f"exp-a/{name}.parquet")) == 0
     assert read_entry(store, "exp-bad", "track") is None
-    segmentation = Artifact.get(key="segmentation-exp-a")
+    segmentation = Artifact.get(key="exp-a-frame-chunks")
     assert segmentation is not None and float(segmentation.data) == pytest.approx(100.0)
     failed = read_entry(store, "exp-bad", "validate")
     assert failed is not None and failed.status == "failed"
@@ -101,7 +103,7 @@ def test_archive_rerun_and_cache(prefect_server, archive, tmp_path):
     # a second run of the unchanged archive recomputes nothing: the finished experiments
     # start no flow run at all (their run entries are fresh), their entries are untouched
     heard: list[tuple[str, bool]] = []  # what the command line's progress bar hears
-    with experiment_listener(lambda row: heard.append((row["experiment_id"], row["cached"]))):
+    with experiment_listener(lambda result: heard.append((result.experiment_id, result.cached))):
         second = archive_flow(
             archive_url=str(archive), store_url=store_url, max_concurrent=2, return_state=True
         )
@@ -163,43 +165,40 @@ def test_duplicate_ids_and_missing_archive(prefect_server, tmp_path):
 _ATTEMPTS: dict[str, int] = {}
 
 
-def flaky_step(store: ArtifactStore, *, token: str, error: str) -> list[str]:
+def flaky_action(context: StepContext, *, token: str, error: str) -> dict[str, str]:
     """Fails on its first call for ``token`` (a transient store error, or bad input)."""
     _ATTEMPTS[token] = _ATTEMPTS.get(token, 0) + 1
     if _ATTEMPTS[token] == 1:
         if error == "transient":
             raise StoreError("s3://bucket: cannot write 'x': connection reset")
         raise ArchiveError("is broken", path="experiment.yaml", field="fps")
-    store.write_text("exp-r/out.txt", token)
-    return ["exp-r/out.txt"]
+    return context.outputs.write_report(token)
+
+
+FLAKY = Step("flaky", "experiment", (), flaky_action)
 
 
 @flow
 def _one_step(store_url: str, token: str, error: str) -> dict:
     store = ArtifactStore(store_url)
-    future = submit_step(
-        flaky_step,
-        stage="flaky",
-        store=store,
-        experiment_id="exp-r",
-        inputs={"token": token, "error": error},
-        orchestration=OrchestrationConfig(retries=2, retry_backoff_s=0.0),
-    )
-    return future.result()
+    settings = PipelineConfig(orchestration=OrchestrationConfig(retries=2, retry_backoff_s=0.0))
+    unit = FLAKY.work("exp-r", store_url, {}, token=token, error=error)
+    (outcome,) = PrefectExecutor(store, settings).run([unit], label="flaky")
+    return {"error": outcome.error, "outputs": outcome.reference and outcome.reference.outputs}
 
 
 def test_transient_store_errors_are_retried_bad_input_is_not(prefect_server, tmp_path):
     store_url = str(tmp_path / "store")
     token = uuid.uuid4().hex
     reference = _one_step(store_url, token, "transient")
-    assert reference["status"] == "completed" and _ATTEMPTS[token] == 2
+    assert reference["error"] is None and _ATTEMPTS[token] == 2
     entry = read_entry(ArtifactStore(store_url), "exp-r", "flaky")
     assert entry is not None and entry.status == "completed"
     assert reference["outputs"] == entry.outputs
 
     token = uuid.uuid4().hex
-    state = _one_step(str(tmp_path / "store2"), token, "input", return_state=True)
-    assert state.is_failed() and _ATTEMPTS[token] == 1  # an input error is not retried
+    outcome = _one_step(str(tmp_path / "store2"), token, "input")
+    assert outcome["error"].startswith("ArchiveError") and _ATTEMPTS[token] == 1  # not retried
     entry = read_entry(ArtifactStore(tmp_path / "store2"), "exp-r", "flaky")
     assert entry is not None and entry.status == "failed"
     assert entry.error.startswith("ArchiveError: experiment.yaml: field 'fps'")

@@ -14,10 +14,10 @@ import pytest
 from prefect.artifacts import Artifact
 
 from flows.experiment import experiment_flow
-from fragtrack.commands.run import run_in_process
 from fragtrack.config import PipelineConfig, SynthConfig
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
+from fragtrack.steps.archive import archive_jobs, in_process_runner, run_archive
 from fragtrack.synth.archive import synthesize_archive
 from tests.flows.prefect_api import task_states
 
@@ -65,7 +65,7 @@ def test_chunks_fail_alone_rerun_recomputes_them_tables_equal_in_process(
     assert statuses == {
         stage: "failed" if stage == "segment-cam1-00001" else "completed" for stage in chunk_stages
     }
-    assert "save_detection_chunk" in manifest.entry("segment-cam1-00001").traceback
+    assert "write_chunk" in manifest.entry("segment-cam1-00001").traceback
     assert manifest.entry("track") is None  # tracking never ran on missing detections
     before = {stage: manifest.entry(stage) for stage in chunk_stages if "cam1-00001" not in stage}
 
@@ -82,13 +82,17 @@ def test_chunks_fail_alone_rerun_recomputes_them_tables_equal_in_process(
     manifest = read_manifest(store, "exp-000")
     assert manifest.status == "completed"
     assert {stage: manifest.entry(stage) for stage in before} == before  # untouched
-    progress = Artifact.get(key="segmentation-exp-000")
+    progress = Artifact.get(key="exp-000-frame-chunks")
     assert progress is not None and float(progress.data) == pytest.approx(100.0)
 
-    # the in-process path (``fragtrack run --in-process``: the same library pieces, every
-    # stage, cameras segmented whole) gives the same tables
+    # the in-process executor (``fragtrack run --in-process``), with its default chunks,
+    # gives the same tables
     inprocess = ArtifactStore(tmp_path / "store-inprocess")
-    assert run_in_process(str(tmp_path / "archive"), inprocess, PipelineConfig(), quiet=True) == []
+    jobs, _ = archive_jobs(tmp_path / "archive", inprocess)
+    (result,) = run_archive(
+        jobs, inprocess, PipelineConfig(), in_process_runner(inprocess, quiet=True)
+    )
+    assert result.status == "completed"
     flow_tables, own_tables = _tables(store, "exp-000"), _tables(inprocess, "exp-000")
     assert len(flow_tables["detections"]) > 0 and flow_tables["tracks"]["track_id"].nunique() == 2
     for name, table in own_tables.items():
@@ -98,7 +102,7 @@ def test_chunks_fail_alone_rerun_recomputes_them_tables_equal_in_process(
 def test_chunk_segmentation_processes_resolve_from_the_runner() -> None:
     from fragtrack.config import OrchestrationConfig
     from fragtrack.errors import InputError
-    from tasks.segment import segment_processes
+    from fragtrack.steps.segment import segment_processes
 
     assert segment_processes(OrchestrationConfig()) == max(os.cpu_count() or 1, 1)
     assert segment_processes(OrchestrationConfig(task_runner="dask")) == 1

@@ -36,7 +36,8 @@ def test_failed_fragment_is_marked_and_rerun_alone(prefect_server, tmp_path: Pat
     blocker.mkdir(parents=True)
 
     state = experiment_flow(str(folder), store_url, "exp-000", config=NO_RETRIES, return_state=True)
-    assert state.is_completed()  # one failing fragment never fails the experiment
+    # one failing fragment never fails the experiment, nor passes as plain success
+    assert state.is_completed() and state.name == "Partial"
     store = ArtifactStore(store_url)
     fragments = store.read_table("exp-000/fragments.parquet", FRAGMENTS).set_index("track_id")
     assert len(fragments) >= 2
@@ -45,13 +46,13 @@ def test_failed_fragment_is_marked_and_rerun_alone(prefect_server, tmp_path: Pat
     others = fragments.drop(index=1)
     assert (others["status"] != "failed").all()
     manifest = read_manifest(store, "exp-000")
-    assert manifest.status == "failed"
+    assert manifest.status == "partial"
     assert manifest.entry("shape", 1).status == "failed"
     assert "reconstruct_one" in (manifest.entry("shape", 1).traceback or "")
 
     shutil.rmtree(blocker)
-    rerun = rerun_flow(store_url, config=NO_RETRIES, return_state=True)
-    assert rerun.is_completed()
+    rerun = rerun_flow(store_url, return_state=True)  # with the recorded settings
+    assert rerun.is_completed() and rerun.name == "Completed"
     fragments = store.read_table("exp-000/fragments.parquet", FRAGMENTS).set_index("track_id")
     assert fragments.loc[1, "status"] != "failed"
     assert store.exists("exp-000/meshes/1.glb") or fragments.loc[1, "mesh_file"] == ""

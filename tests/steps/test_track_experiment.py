@@ -1,4 +1,5 @@
-"""The in-process tracking run on a small synthetic archive written by fragtrack.synth."""
+"""Segmentation and tracking of a small synthetic archive written by fragtrack.synth: the
+computation in memory, and the same through the steps' stored chunks."""
 
 from __future__ import annotations
 
@@ -7,10 +8,11 @@ import pytest
 
 from fragtrack.config import PipelineConfig, SynthConfig
 from fragtrack.io.archive import open_experiment
+from fragtrack.io.experiment_store import ExperimentStore
 from fragtrack.io.store import ArtifactStore
 from fragtrack.io.tables import read_table
-from fragtrack.pipeline import save_tracking, track_experiment
 from fragtrack.schema import TRACKS
+from fragtrack.steps.track import track_experiment
 from fragtrack.synth.archive import synthesize_archive
 
 N_FRAMES = 32
@@ -79,9 +81,7 @@ def _assign(tracks, poses):
 
 def test_fragments_are_tracked_near_their_centre_of_mass(archive, tmp_path):
     experiment = open_experiment(archive)
-    frames_done = []
-    result = track_experiment(experiment, PipelineConfig(), progress=frames_done.append)
-    assert sum(frames_done) == 2 * N_FRAMES
+    result = track_experiment(experiment, PipelineConfig())
     poses, fragments, clean = _truth(archive)
     assert clean, "the synthetic scene should hold at least one unoccluded fragment"
     assigned = _assign(result.tracks, poses)
@@ -105,10 +105,13 @@ def test_fragments_are_tracked_near_their_centre_of_mass(archive, tmp_path):
         velocity = truth[["vx_mm_s", "vy_mm_s", "vz_mm_s"]].to_numpy()
         relative = np.linalg.norm(smooth - velocity, axis=1) / np.linalg.norm(velocity, axis=1)
         assert np.median(relative) < 0.02
-    store = ArtifactStore(tmp_path / "store")
-    keys = save_tracking(store, result)
-    back = store.read_table(keys["tracks"], TRACKS)
-    assert len(back) == len(result.tracks)
+    outputs = ExperimentStore(ArtifactStore(tmp_path / "store"), experiment.id)
+    written = outputs.write_tracking(
+        result.detections, result.matches, result.points, result.tracks
+    )
+    assert len(written) == 4
+    assert len(outputs.read_tracking().tracks) == len(result.tracks)
+    assert outputs.store.read_table(outputs.keys.tracked, TRACKS).equals(result.tracks)
 
 
 @pytest.mark.parametrize("damage", ["unreadable", "missing"])
@@ -143,58 +146,41 @@ def test_a_bad_or_missing_frame_is_skipped_and_reported(archive, tmp_path, damag
         assert len(rows) == N_FRAMES
 
 
-def test_cameras_segmented_in_two_processes_give_the_same_tables(archive, monkeypatch):
-    import pandas as pd
-
-    import fragtrack.pipeline as pipeline
-
-    experiment = open_experiment(archive)
-    serial = track_experiment(experiment, PipelineConfig())
-    # Short experiments stay in-process (a child costs ~1 s); lower the limit to run two.
-    monkeypatch.setattr(pipeline, "PARALLEL_MIN_FRAMES", 1)
-    frames_done = []
-    parallel = track_experiment(experiment, PipelineConfig(), progress=frames_done.append)
-    assert sum(frames_done) == 2 * N_FRAMES
-    pd.testing.assert_frame_equal(parallel.detections, serial.detections)
-    pd.testing.assert_frame_equal(parallel.tracks, serial.tracks)
-
-
 def test_chunked_pieces_equal_the_whole_run(archive, tmp_path):
     """Background saved and loaded, chunks segmented one by one and stored, then tracked:
     the same tables as track_experiment (what the Prefect tasks do, without Prefect)."""
     import pandas as pd
 
-    from fragtrack.pipeline import (
+    from fragtrack.steps.segment import (
         background_model,
+        concat_detections,
         frame_chunks,
-        load_background,
-        load_detection_chunks,
-        save_background,
-        save_detection_chunk,
         segment_chunk,
-        track_detections,
+        skipped_problems,
     )
+    from fragtrack.steps.track import track_detections
 
     experiment = open_experiment(archive)
     config = PipelineConfig()
-    store = ArtifactStore(tmp_path / "store")
+    outputs = ExperimentStore(ArtifactStore(tmp_path / "store"), experiment.id)
     chunks = []
     for camera_id in experiment.camera_ids[:2]:
         model = background_model(experiment, camera_id, config.segmentation)
-        first = save_background(store, experiment.id, camera_id, model)
-        assert save_background(store, experiment.id, camera_id, model) == first  # same bytes
-        loaded = load_background(store, experiment.id, camera_id)
+        first = outputs.write_background(camera_id, model)
+        assert outputs.write_background(camera_id, model) == first  # same bytes
+        loaded = outputs.read_background(camera_id)
         np.testing.assert_array_equal(loaded.background_dn, model.background_dn)
         assert loaded.noise_sigma_dn == model.noise_sigma_dn
         for index, numbers in enumerate(frame_chunks(experiment.frame_numbers, 7)):
             detections, skipped = segment_chunk(
                 experiment, camera_id, numbers, loaded, config.segmentation
             )
-            save_detection_chunk(store, experiment.id, camera_id, index, detections, skipped)
+            outputs.write_chunk(camera_id, index, detections, skipped)
             chunks.append((camera_id, index))
     assert len(chunks) == 2 * 5  # 32 frames: 7, 7, 7, 7, 4
-    detections, problems = load_detection_chunks(store, experiment.id, chunks)
-    pieces = track_detections(experiment, detections, config, problems)
+    tables, skipped = outputs.read_chunks(chunks)
+    problems = [line for camera, lost in skipped.items() for line in skipped_problems(camera, lost)]
+    pieces = track_detections(experiment, concat_detections(tables), config, problems)
     whole = track_experiment(experiment, config, chunk_size=50)
     for name in ("detections", "matches", "points", "tracks"):
         pd.testing.assert_frame_equal(
