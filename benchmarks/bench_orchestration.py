@@ -5,7 +5,7 @@ experiments, 2 fragments, 40 frames of 256×256 px): small, but every stage does
 (background, segmentation, matching, triangulation, tracking, hull/volume/GLB per fragment,
 export). The same archive runs
 
-1. in-process: :func:`fragtrack.commands.run.run_in_process`, what ``fragtrack run
+1. in-process: :func:`fragtrack.steps.archive.run_archive_in_process`, what ``fragtrack run
    --in-process`` calls (no Prefect), before and after the Prefect runs (their mean is the
    baseline: the load of a shared machine drifts);
 2. as the archive flow, into a fresh store, either on a local Prefect server (SQLite,
@@ -114,10 +114,10 @@ def main(argv: list[str] | None = None) -> int:
     from prefect.testing.utilities import prefect_test_harness
 
     from flows.archive import archive_flow
-    from fragtrack.commands.run import run_in_process
     from fragtrack.config import PipelineConfig
     from fragtrack.io.manifest import read_manifest
     from fragtrack.io.store import ArtifactStore
+    from fragtrack.steps.archive import run_archive_in_process
 
     try:
         with tempfile.TemporaryDirectory(prefix="fragtrack-bench-") as tmp:
@@ -127,9 +127,10 @@ def main(argv: list[str] | None = None) -> int:
 
             def in_process_run(name: str) -> tuple[float, float]:
                 start, cpu = time.perf_counter(), _cpu_self()
-                failed = run_in_process(
-                    str(archive), ArtifactStore(root / name), PipelineConfig(), quiet=True
+                results = run_archive_in_process(
+                    archive, ArtifactStore(root / name), PipelineConfig()
                 )
+                failed = [r for r in results if r.status != "completed"]
                 assert not failed, failed
                 return time.perf_counter() - start, _cpu_self() - cpu
 

@@ -18,9 +18,9 @@ import time
 from pathlib import Path
 
 from fragtrack.commands.evaluate import evaluate_archive
-from fragtrack.commands.run import run_in_process
 from fragtrack.config import PipelineConfig, SynthConfig
 from fragtrack.io.store import ArtifactStore
+from fragtrack.steps.archive import run_archive_in_process
 from fragtrack.synth.archive import synthesize_archive
 
 
@@ -53,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     synth_s = time.perf_counter() - start
     start = time.perf_counter()
     store = ArtifactStore(str(store_dir))
-    failed = run_in_process(str(archive), store, PipelineConfig(), quiet=True)
+    results = run_archive_in_process(archive, store, PipelineConfig())
+    failed = [(r.experiment_id, r.status, r.error) for r in results if r.status != "completed"]
     run_s = time.perf_counter() - start
     result = evaluate_archive(store, str(archive))
     overall = result["overall"]

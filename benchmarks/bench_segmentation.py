@@ -21,8 +21,8 @@ from fragtrack.config import SegmentationConfig
 from fragtrack.evaluate import detection_counts
 from fragtrack.io.archive import discover_experiments, open_experiment
 from fragtrack.io.ground_truth import read_ground_truth
-from fragtrack.steps.segment import background_model
 from fragtrack.segmentation.background import segment_frame
+from fragtrack.steps.segment import background_model
 
 
 def _camera(experiment, camera_id: str, every: int, repeats: int, config: SegmentationConfig):

@@ -3,7 +3,7 @@
 Synthesizes one experiment (5 fragments, 500 frames, 1024², default ``clean``; or takes an
 existing experiment folder), then times: reading and decoding every frame of both cameras (the
 floor) in one process and in two (one per camera), the whole
-:func:`fragtrack.pipeline.track_experiment` (cameras segmented in two processes), and then each
+:func:`fragtrack.steps.track.track_experiment` (both cameras in this process), and then each
 stage alone in this process: segmentation, matching, triangulation, tracking and smoothing.
 Accuracy against the ground truth: detection recall of the
 fragments of ≥ 20 px visible area and precision; per true fragment the number of tracks that
@@ -29,7 +29,8 @@ import pandas as pd
 from fragtrack.config import PipelineConfig, SynthConfig
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.tables import read_table
-from fragtrack.pipeline import background_model, segment_camera, track_experiment
+from fragtrack.steps.segment import background_model, segment_camera
+from fragtrack.steps.track import track_experiment
 from fragtrack.stereo.matching import match_detections
 from fragtrack.stereo.triangulation import triangulate_matches
 from fragtrack.synth.archive import synthesize_archive
@@ -174,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     timings["read frames, 2 processes (floor)"] = time.perf_counter() - start
     start = time.perf_counter()
     result = track_experiment(experiment, config)
-    timings["track_experiment, 2 processes"] = time.perf_counter() - start
+    timings["track_experiment, one process"] = time.perf_counter() - start
     print(f"  track_experiment: {result.tracks.track_id.nunique()} tracks")
     tables = []
     total = time.perf_counter()

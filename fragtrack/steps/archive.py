@@ -218,3 +218,20 @@ def summary(
         "failed": sum(row["status"] not in ("completed", "partial") for row in rows),
         "results": rows,
     }
+
+
+def run_archive_in_process(
+    archive: str | Path,
+    store: ArtifactStore,
+    settings: PipelineConfig,
+    *,
+    quiet: bool = True,
+    on_result: Callable[[ExperimentResult], None] | None = None,
+) -> list[ExperimentResult]:
+    """Every experiment of ``archive`` in this process, one after the other (what
+    ``fragtrack run --in-process`` does); the refused ones (colliding ids) included."""
+    jobs, refused = archive_jobs(archive, store)
+    results = run_archive(
+        jobs, store, settings, in_process_runner(store, quiet=quiet), on_result=on_result
+    )
+    return [*results, *refused]

@@ -308,7 +308,7 @@ def test_process_worker_runs_the_archive_and_rerun_deployments(deployed, tmp_pat
         rerun = _run(
             api,
             "fragtrack-rerun/rerun-failed",
-            {"store_url": str(store), "config": {"orchestration": {"retries": 0}}},
+            {"store_url": str(store)},  # the settings recorded in the manifests
             log_path,
         )
 
@@ -321,14 +321,14 @@ def test_process_worker_runs_the_archive_and_rerun_deployments(deployed, tmp_pat
         # each true fragment is one track (2 fragments crossing a 256 px view in 12 frames)
         assert tracks["track_id"].nunique() == len(truth) == 2
     assert read_manifest(results, "exp-000").status == "completed"
-    assert first.status == "failed"
+    assert first.status == "partial"
     assert first.entry("shape", 1).status == "failed"
     assert "reconstruct_one" in (first.entry("shape", 1).traceback or "")
     assert ("shape", 2) in kept and all(entry.status == "completed" for entry in kept.values())
     failed = read_manifest(results, "exp-broken")
     assert failed.status == "failed"
     assert "cameras[1].frames" in failed.entry("validate").error
-    assert {"archive-experiments", "experiment-exp-000", "segmentation-exp-001"} <= set(
+    assert {"archive-experiments", "experiment-exp-000", "exp-001-frame-chunks"} <= set(
         found["artifacts"]
     )
 
@@ -358,6 +358,20 @@ def test_process_worker_runs_the_archive_and_rerun_deployments(deployed, tmp_pat
     assert rows["exp-broken"]["status"] == "failed" and "exp-000" not in rows
     table = _rows(artifacts["fragments-exp-001"])
     assert sorted(row["status"] != "failed" for row in table) == [True, True]
+    assert {"volume lo (mm³)", "volume hi (mm³)", "speed (mm/s)"} <= set(table[0])
+
+    # what the rerun left equals a clean run's: same ids, values and meshes, no duplicates
+    from fragtrack.config import PipelineConfig
+    from fragtrack.steps.archive import run_archive_in_process
+
+    clean = ArtifactStore(tmp_path / "clean")
+    run_archive_in_process(archive, clean, PipelineConfig())
+    for name in ("fragments", "tracks"):
+        key = f"exp-001/{name}.parquet"
+        assert results.read_table(key).equals(clean.read_table(key)), key
+    meshes = clean.list("exp-001/meshes")
+    assert meshes and results.list("exp-001/meshes") == meshes
+    assert all(results.read_bytes(key) == clean.read_bytes(key) for key in meshes)
 
 
 @contextmanager

@@ -18,10 +18,11 @@ import trimesh
 from fragtrack.camera import distort_normalized, rig_to_camera
 from fragtrack.config import MotionConfig, ShapeConfig
 from fragtrack.errors import InputError
+from fragtrack.io.experiment_store import ExperimentStore
 from fragtrack.io.store import ArtifactStore
-from fragtrack.reconstruction import centred_track_key, merge_centred_tracks
-from fragtrack.schema import TRACKS, from_records
+from fragtrack.schema import DETECTIONS, MATCHES, POINTS, TRACKS, empty, from_records
 from fragtrack.shape.hull import fragment_hull
+from fragtrack.steps.export import merge_centred_tracks
 from fragtrack.stereo.triangulation import triangulate_pixels
 from fragtrack.synth.shapes import rock
 from fragtrack.tracking.centre import (
@@ -206,22 +207,22 @@ def test_recutting_the_hull_along_its_corrected_path_reduces_the_drift(scene):
 
 def test_merge_puts_the_centred_rows_of_fragments_with_a_hull_into_tracks(tmp_path, scene):
     cameras, shape, t, _, raw = scene
-    store = ArtifactStore(str(tmp_path))
-    keys = store.experiment("e")
+    outputs = ExperimentStore(ArtifactStore(str(tmp_path)), "e")
     tracks = smooth_tracks(
         pd.concat([_rows(t, raw, track_id=3), _rows(t, raw + 5.0, track_id=4)]),
         MotionConfig(window_frames=11),
     )
-    store.write_table(keys.tracked, tracks, TRACKS)  # the track stage's table
+    outputs.write_tracking(empty(DETECTIONS), empty(MATCHES), empty(POINTS), tracks)
     centred = centre_track(tracks[tracks["track_id"] == 3], shape.mesh, cameras[0], cameras[1])
     for track_id in (3, 4):  # 4 has a stale centred table from a run that had a hull
         table = centred.assign(track_id=track_id)
-        store.write_table(centred_track_key("e", track_id), table, TRACKS)
+        outputs.write_centred_track(track_id, table)
     fragments = pd.DataFrame(
         {"track_id": [3, 4], "status": ["ok", "no_frames"], "mesh_file": ["meshes/3.glb", ""]}
     )
-    merged = merge_centred_tracks(store, "e", fragments)
-    back = store.read_table(keys.tracks, TRACKS)
+    merged = merge_centred_tracks(outputs, fragments)
+    outputs.write_tracks(merged)
+    back = outputs.read_tracks()
     pd.testing.assert_frame_equal(back, merged)
     three, four = back[back["track_id"] == 3], back[back["track_id"] == 4]
     assert set(three["centre_source"]) == {"hull"}
@@ -229,5 +230,5 @@ def test_merge_puts_the_centred_rows_of_fragments_with_a_hull_into_tracks(tmp_pa
     np.testing.assert_array_equal(three["x_raw_mm"], tracks[tracks["track_id"] == 3]["x_raw_mm"])
     assert not np.allclose(three["x_centre_mm"], three["x_raw_mm"])
     # the track stage's table is never changed: merging again writes the same tracks
-    pd.testing.assert_frame_equal(store.read_table(keys.tracked, TRACKS), tracks)
-    pd.testing.assert_frame_equal(merge_centred_tracks(store, "e", fragments), merged)
+    pd.testing.assert_frame_equal(outputs.read_tracking().tracks, tracks)
+    pd.testing.assert_frame_equal(merge_centred_tracks(outputs, fragments), merged)
