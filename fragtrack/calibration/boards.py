@@ -4,7 +4,7 @@ Chessboards: ``cv2.findChessboardCorners`` (adaptive threshold, normalised image
 ``cv2.cornerSubPix`` over a window of 40 % of the smallest corner spacing (3–11 px half size);
 when the classic detector fails, ``cv2.findChessboardCornersSB`` (its own sub-pixel fit).
 Circle grids: ``cv2.findCirclesGrid`` with a blob detector sized to the image. Points come back
-in OpenCV's order, the order of :meth:`fragtrack.synth.targets.BoardSpec.object_points`.
+in OpenCV's order, the order of :meth:`fragtrack.board.BoardSpec.object_points`.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import re
 import cv2
 import numpy as np
 
+from fragtrack.board import PATTERNS, BoardSpec
 from fragtrack.errors import InputError
-from fragtrack.synth.targets import PATTERNS, BoardSpec
 
 _BOARD_RE = re.compile(r"^(?P<pattern>[a-z]+):(?P<cols>\d+)x(?P<rows>\d+)$")
 

@@ -31,10 +31,10 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from fragtrack.board import BoardSpec
 from fragtrack.calibration.object_precision import object_point_std
 from fragtrack.errors import CalibrationError, InputError
 from fragtrack.records import Camera
-from fragtrack.synth.targets import BoardSpec
 
 PARAMETER_NAMES = ("fx", "fy", "cx", "cy", "k1", "k2", "p1", "p2", "k3")
 MIN_POINTS_PER_VIEW = 8

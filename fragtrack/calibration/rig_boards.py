@@ -7,12 +7,12 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
+from fragtrack.board import BoardSpec
 from fragtrack.calibration.epipolar import epipolar_distances
 from fragtrack.calibration.rig import RigCalibration, fundamental_from_pose
 from fragtrack.camera import undistort_points
 from fragtrack.errors import CalibrationError, InputError
 from fragtrack.records import Camera, Rig
-from fragtrack.synth.targets import BoardSpec
 
 _CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 

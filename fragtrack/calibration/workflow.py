@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fragtrack.board import BoardSpec
 from fragtrack.calibration.boards import detect_board
 from fragtrack.calibration.intrinsics import IntrinsicCalibration, calibrate_intrinsics
 from fragtrack.calibration.rig import RigCalibration, calibrate_rig_from_spheres
@@ -23,7 +24,6 @@ from fragtrack.calibration.rig_boards import calibrate_rig_from_boards
 from fragtrack.calibration.spheres import detect_spheres
 from fragtrack.errors import CalibrationError
 from fragtrack.records import Camera, Rig
-from fragtrack.synth.targets import BoardSpec
 
 NamedImages = Sequence[tuple[str, np.ndarray]]
 MAX_BOARD_EPIPOLAR_RMS_PX = 3.0

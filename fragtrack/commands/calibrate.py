@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
 
+from fragtrack.board import BoardSpec
 from fragtrack.calibration.boards import detect_board, parse_board
 from fragtrack.calibration.intrinsics import calibrate_intrinsics
 from fragtrack.calibration.report import calibration_report
@@ -20,7 +20,6 @@ from fragtrack.io.calibration_report import (
 )
 from fragtrack.io.rigfile import read_rig, write_rig
 from fragtrack.records import Rig
-from fragtrack.synth.targets import BoardSpec
 
 NAME = "calibrate"
 HELP = "calibrate cameras (intrinsics from board images) or an experiment's rig"
@@ -77,14 +76,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _board_spec(spec: Any) -> BoardSpec:
-    if spec.pattern == "charuco":
-        return BoardSpec(
-            "charuco", spec.cols, spec.rows, spec.square_mm, spec.marker_mm, spec.dictionary
-        )
-    return BoardSpec(spec.pattern, spec.cols, spec.rows, spec.square_mm)
-
-
 def _run_intrinsics(args: argparse.Namespace) -> int:
     board = parse_board(args.board, args.square_mm)
     if board.pattern == "charuco":
@@ -133,7 +124,7 @@ def _run_intrinsics(args: argparse.Namespace) -> int:
 
 def _run_rig(args: argparse.Namespace) -> int:
     experiment = open_experiment(args.experiment, require_calibration=False)
-    board = None if experiment.targets.board is None else _board_spec(experiment.targets.board)
+    board = experiment.targets.board
     spheres = experiment.targets.spheres
     prior = {}
     for cam in experiment.cameras:

@@ -300,14 +300,22 @@ def _targets(data: dict[str, Any], folder: Path, yaml_path: Path) -> TargetsSpec
     board = None
     if "board" in targets:
         entry = targets["board"]
-        board = BoardSpec(
-            pattern=entry["pattern"],
-            cols=int(entry["cols"]),
-            rows=int(entry["rows"]),
-            square_mm=float(entry["square_mm"]),
-            marker_mm=None if "marker_mm" not in entry else float(entry["marker_mm"]),
-            dictionary=entry.get("dictionary"),
-        )
+        try:
+            board = BoardSpec(
+                pattern=entry["pattern"],
+                cols=int(entry["cols"]),
+                rows=int(entry["rows"]),
+                square_mm=float(entry["square_mm"]),
+                marker_mm=None if "marker_mm" not in entry else float(entry["marker_mm"]),
+                dictionary=entry.get("dictionary"),
+            )
+        except InputError as exc:
+            raise ArchiveError(
+                exc.message,
+                path=yaml_path,
+                field=f"targets.board.{exc.field}",
+                expected=exc.expected,
+            ) from exc
     spheres = None
     if "spheres" in targets:
         entry = targets["spheres"]

@@ -12,21 +12,10 @@ from typing import Any
 
 import numpy as np
 
+from fragtrack.board import BoardSpec
 from fragtrack.errors import ArchiveError
 from fragtrack.io.frames import FrameSource
 from fragtrack.records import Rig
-
-
-@dataclass(frozen=True)
-class BoardSpec:
-    """The calibration board that the board images show (``targets.board``)."""
-
-    pattern: str
-    cols: int
-    rows: int
-    square_mm: float
-    marker_mm: float | None = None
-    dictionary: str | None = None
 
 
 @dataclass(frozen=True, eq=False)

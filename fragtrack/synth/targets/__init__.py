@@ -19,12 +19,12 @@ Spheres are rendered bright (polished steel under a diffuse dome light, seen as 
 bright disc) on a dark backdrop. ChArUco boards (markers are not analytic shapes) are texture
 mapped from OpenCV's own board image with 4 × 4 supersampling.
 
-Modules: :mod:`.board` (BoardSpec), :mod:`.board_render` (one board image),
-:mod:`.board_views` (poses covering the image, rendered views with truth), :mod:`.spheres`
+Modules: :mod:`fragtrack.board` (BoardSpec, shared with calibration), :mod:`.board_render`
+(one board image), :mod:`.board_views` (poses covering the image, rendered views with truth), :mod:`.spheres`
 (sphere layout, positions, images), :mod:`.raster` (shared pixel rays, edges, noise).
 """
 
-from fragtrack.synth.targets.board import DEFAULT_ARUCO_DICTIONARY, PATTERNS, BoardSpec, Pattern
+from fragtrack.board import DEFAULT_ARUCO_DICTIONARY, PATTERNS, BoardSpec, Pattern
 from fragtrack.synth.targets.board_render import render_board_image
 from fragtrack.synth.targets.board_views import (
     NARROW_FIELD_DESIGN,

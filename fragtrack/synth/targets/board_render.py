@@ -8,9 +8,9 @@ import cv2
 import numpy as np
 from scipy.special import erf
 
+from fragtrack.board import BoardSpec
 from fragtrack.errors import InputError
 from fragtrack.records import Camera
-from fragtrack.synth.targets.board import BoardSpec
 from fragtrack.synth.targets.raster import (
     BACKDROP,
     BLACK,

@@ -6,10 +6,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from fragtrack.board import BoardSpec
 from fragtrack.camera import pixels_to_normalized, project
 from fragtrack.errors import InputError
 from fragtrack.records import Camera
-from fragtrack.synth.targets.board import BoardSpec
 from fragtrack.synth.targets.board_render import render_board_image
 from fragtrack.synth.targets.raster import DEFAULT_BLUR_PX, _quantize
 
