@@ -20,8 +20,9 @@ bright disc) on a dark backdrop. ChArUco boards (markers are not analytic shapes
 mapped from OpenCV's own board image with 4 × 4 supersampling.
 
 Modules: :mod:`fragtrack.board` (BoardSpec, shared with calibration), :mod:`.board_render`
-(one board image), :mod:`.board_views` (poses covering the image, rendered views with truth), :mod:`.spheres`
-(sphere layout, positions, images), :mod:`.raster` (shared pixel rays, edges, noise).
+(one board image), :mod:`.board_views` (poses covering the image, rendered views with
+truth), :mod:`.spheres` (sphere layout, positions, images), :mod:`.raster` (shared pixel
+rays, edges, noise).
 """
 
 from fragtrack.board import DEFAULT_ARUCO_DICTIONARY, PATTERNS, BoardSpec, Pattern
