@@ -12,18 +12,57 @@ import os
 import types
 import typing
 from dataclasses import dataclass, field
-from typing import Any, Literal, TypeVar
+from typing import Any, ClassVar, Literal, TypeVar
 
 from fragtrack.errors import ConfigError
 
 T = TypeVar("T")
 
+
+Bounds = tuple[float | None, float | None]
+"""Inclusive lower and upper bound of a setting (None: unbounded on that side)."""
+
+
+class Checked:
+    """Base of every config section: the bounds in ``RANGES`` are checked when one is made,
+    so a setting out of range fails where it is given (file and key), not deep in a stage."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {}
+
+    def __post_init__(self) -> None:
+        for name, (low, high) in self.RANGES.items():
+            value = getattr(self, name)
+            if value is None or isinstance(value, bool):
+                continue
+            if (low is not None and value < low) or (high is not None and value > high):
+                if high is None:
+                    expected = f"≥ {low:g}"
+                elif low is None:
+                    expected = f"≤ {high:g}"
+                else:
+                    expected = f"from {low:g} to {high:g}"
+                raise ConfigError(f"is {value!r}", field=name, expected=expected)
+
+
 Scenario = Literal["clean", "overlap", "shadow", "dust", "rotating"]
 
 
 @dataclass(frozen=True)
-class SynthConfig:
+class SynthConfig(Checked):
     """Settings of the synthetic experiment generator (:mod:`fragtrack.synth`)."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "experiments": (1, None),
+        "fragments": (1, None),
+        "frames": (2, None),
+        "size_px": (32, None),
+        "cameras": (1, 2),
+        "fps": (1e-06, None),
+        "pixel_size_mm": (1e-06, None),
+        "noise_sigma": (0, 1),
+        "background_frames": (1, None),
+        "workers": (1, None),
+    }
 
     experiments: int = 1
     fragments: int = 5
@@ -58,9 +97,19 @@ class SynthConfig:
 
 
 @dataclass(frozen=True)
-class MaskRCNNConfig:
+class MaskRCNNConfig(Checked):
     """Settings of the Mask R-CNN that decides the components background subtraction found
     (:mod:`fragtrack.segmentation.maskrcnn`)."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "score": (0, 1),
+        "mask_threshold": (0, 1),
+        "edge_probability": (0, 1),
+        "keep_iou": (0, 1),
+        "crop_pad_px": (0, None),
+        "batch_size": (1, None),
+        "threads": (1, None),
+    }
 
     weights: str | None = None
     """The weights file written by ``fragtrack train-maskrcnn`` (needed for method maskrcnn)."""
@@ -85,8 +134,18 @@ class MaskRCNNConfig:
 
 
 @dataclass(frozen=True)
-class MaskRCNNTrainConfig:
+class MaskRCNNTrainConfig(Checked):
     """Settings of training the Mask R-CNN (``fragtrack train-maskrcnn``)."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "iterations": (1, None),
+        "batch_size": (1, None),
+        "learning_rate": (0, None),
+        "weight_decay": (0, None),
+        "fpn_channels": (8, None),
+        "frames_per_camera": (1, None),
+        "threads": (1, None),
+    }
 
     iterations: int = 3000
     batch_size: int = 4
@@ -101,8 +160,19 @@ class MaskRCNNTrainConfig:
 
 
 @dataclass(frozen=True)
-class SegmentationConfig:
+class SegmentationConfig(Checked):
     """Settings of segmentation by background subtraction (:mod:`fragtrack.segmentation`)."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "background_frames": (1, None),
+        "k_sigma": (0, None),
+        "min_contrast": (0, 1),
+        "opening_radius_px": (0, None),
+        "closing_radius_px": (0, None),
+        "min_pixels": (1, None),
+        "contour_level": (0.01, 0.99),
+        "touching_band_px": (0, None),
+    }
 
     method: Literal["background", "maskrcnn"] = "background"
     """``maskrcnn``: background subtraction's components are decided by the trained network
@@ -133,9 +203,18 @@ class SegmentationConfig:
 
 
 @dataclass(frozen=True)
-class StereoConfig:
+class StereoConfig(Checked):
     """Settings of epipolar correspondence between two cameras
     (:mod:`fragtrack.stereo.matching`)."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "max_epipolar_px": (0, None),
+        "min_extent_iou": (0, 1),
+        "epipolar_scale_px": (0, None),
+        "epipolar_size_fraction": (0, None),
+        "extent_weight": (0, None),
+        "ambiguity_margin": (0, None),
+    }
 
     max_epipolar_px: float = 6.0
     """Gate: largest symmetric epipolar distance of two centroids (undistorted pixels), for
@@ -156,8 +235,24 @@ class StereoConfig:
 
 
 @dataclass(frozen=True)
-class TrackingConfig:
+class TrackingConfig(Checked):
     """Settings of the 3D Kalman tracker (:mod:`fragtrack.tracking.kalman`)."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "measurement_sigma_mm": (0, None),
+        "min_measurement_sigma_mm": (0, None),
+        "initial_speed_sigma_mm_s": (0, None),
+        "gate_mm": (0, None),
+        "birth_hits": (1, None),
+        "birth_window": (1, None),
+        "max_coast_frames": (0, None),
+        "merged_point_sigma_mm": (0, None),
+        "outlier_mm": (0, None),
+        "link_max_gap_frames": (0, None),
+        "link_fit_frames": (3, None),
+        "link_offset_sigma_mm": (0, None),
+        "link_velocity_sigma_mm_s": (0, None),
+    }
 
     gravity_mm_s2: tuple[float, float, float] | None = None
     """Gravity in the rig frame; None: the caller (rig / experiment) must give it."""
@@ -206,8 +301,10 @@ class TrackingConfig:
 
 
 @dataclass(frozen=True)
-class MotionConfig:
+class MotionConfig(Checked):
     """Settings of motion smoothing (:mod:`fragtrack.tracking.motion`)."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {"window_frames": (3, None), "polyorder": (1, 5)}
 
     window_frames: int = 31
     """Width of the local polynomial fit in frames (odd)."""
@@ -216,8 +313,17 @@ class MotionConfig:
 
 
 @dataclass(frozen=True)
-class OrchestrationConfig:
+class OrchestrationConfig(Checked):
     """How the Prefect flows (``flows/``) run the stages; the library itself ignores it."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "max_concurrent_experiments": (1, None),
+        "retries": (0, None),
+        "retry_backoff_s": (0, None),
+        "frame_chunk": (1, None),
+        "dask_workers": (1, None),
+        "segment_processes": (0, None),
+    }
 
     max_concurrent_experiments: int = 4
     """Experiments of an archive run at the same time."""
@@ -243,9 +349,30 @@ class OrchestrationConfig:
 
 
 @dataclass(frozen=True)
-class SfmConfig:
+class SfmConfig(Checked):
     """Settings of Structure-from-Motion for rotating fragments (:mod:`fragtrack.shape.rotating`:
     ``sfm``, ``carving``, ``reconstruct``)."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "spin_evidence": (0, None),
+        "views": (3, None),
+        "min_registered": (3, None),
+        "pad_px": (0, None),
+        "min_crop_px": (16, None),
+        "feature_margin_px": (0, None),
+        "max_features": (1, None),
+        "peak_threshold": (0, None),
+        "match_overlap": (1, None),
+        "max_homography_ratio": (0, 1),
+        "init_min_angle_deg": (0, 180),
+        "min_support": (0, 1),
+        "max_dropped": (0, 1),
+        "max_track_misfit": (0, None),
+        "support_tolerance_px": (0, None),
+        "voxels": (8, None),
+        "max_reprojection_px": (0, None),
+        "threads": (1, None),
+    }
 
     mode: Literal["auto", "never"] = "auto"
     """``auto``: a fragment whose silhouettes change as it turns (``spin_evidence``) is
@@ -304,8 +431,21 @@ class SfmConfig:
 
 
 @dataclass(frozen=True)
-class ShapeConfig:
+class ShapeConfig(Checked):
     """Settings of the two-view visual hull and its volume (:mod:`fragtrack.shape`)."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "pixel_band_px": (0, None),
+        "depth_margin": (0, None),
+        "max_frames": (1, None),
+        "area_tolerance": (0, None),
+        "border_margin_px": (0, None),
+        "min_area_px": (0, None),
+        "simplify_px": (0, None),
+        "frontier_references": (1, None),
+        "centre_rounds": (0, None),
+        "centre_relaxation": (0, None),
+    }
 
     method: Literal["cones", "parallel"] = "cones"
     """Viewing cones through each camera centre (true perspective), or the paper's parallel
@@ -353,7 +493,6 @@ class ShapeConfig:
 class PipelineConfig:
     """All stage settings of one run. Stages add their sections here as they land."""
 
-    synth: SynthConfig = field(default_factory=SynthConfig)
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     stereo: StereoConfig = field(default_factory=StereoConfig)
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
@@ -432,7 +571,11 @@ def _build(cls: type[T], data: dict[str, Any], source: str, prefix: str = "") ->
         name: _check_value(value, hints[name], f"{prefix}.{name}" if prefix else name, source)
         for name, value in data.items()
     }
-    return cls(**values)
+    try:
+        return cls(**values)
+    except ConfigError as exc:  # a bound of the section: name the file and the full key
+        key = f"{prefix}.{exc.field}" if prefix and exc.field else (exc.field or prefix)
+        raise ConfigError(exc.message, path=source, field=key, expected=exc.expected) from exc
 
 
 def config_from_dict(cls: type[T], data: dict[str, Any], *, source: str = "<config>") -> T:

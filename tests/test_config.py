@@ -10,24 +10,32 @@ from fragtrack.errors import ConfigError
 
 def test_defaults_and_partial_yaml(tmp_path):
     path = tmp_path / "config.yaml"
-    path.write_text("synth:\n  fragments: 7\n  scenario: overlap\n  volume_range_mm3: [200, 900]\n")
+    path.write_text("orchestration:\n  frame_chunk: 7\nshape:\n  sfm:\n    views: 24\n")
     config = load_config(path)
-    assert config.synth.fragments == 7
-    assert config.synth.scenario == "overlap"
-    assert config.synth.volume_range_mm3 == (200.0, 900.0)
-    assert config.synth.frames == SynthConfig().frames
+    assert config.orchestration.frame_chunk == 7 and config.shape.sfm.views == 24
+    assert config.orchestration.retries == PipelineConfig().orchestration.retries
     with pytest.raises(dataclasses.FrozenInstanceError):
-        config.synth.fragments = 3  # type: ignore[misc]
+        config.orchestration.frame_chunk = 3  # type: ignore[misc]
+    synth = config_from_dict(SynthConfig, {"fragments": 7, "volume_range_mm3": [200, 900]})
+    assert synth.fragments == 7 and synth.volume_range_mm3 == (200.0, 900.0)
+    with pytest.raises(ConfigError, match="unknown keys"):  # the generator is not a run setting
+        config_from_dict(PipelineConfig, {"synth": {"fragments": 7}})
 
 
 @pytest.mark.parametrize(
     ("data", "pattern"),
     [
-        ({"synth": {"fragmets": 3}}, r"config\.yaml.*synth\.fragmets"),
-        ({"synth": {"fragments": "three"}}, r"synth\.fragments.*an integer"),
-        ({"synth": {"scenario": "fog"}}, r"synth\.scenario.*one of"),
-        ({"synth": {"volume_range_mm3": [1, 2, 3]}}, r"synth\.volume_range_mm3.*2 items"),
+        ({"tracking": {"gate_mmm": 3}}, r"config\.yaml.*tracking\.gate_mmm"),
+        ({"tracking": {"birth_hits": "three"}}, r"tracking\.birth_hits.*an integer"),
+        ({"shape": {"method": "fog"}}, r"shape\.method.*one of"),
         ({"segmentation_typo": {}}, r"unknown keys \['segmentation_typo'\]"),
+        (
+            {"orchestration": {"frame_chunk": 0}},
+            r"config\.yaml: field 'orchestration\.frame_chunk'",
+        ),
+        ({"orchestration": {"retries": -1}}, r"orchestration\.retries.*is -1.*≥ 0"),
+        ({"shape": {"sfm": {"views": 2}}}, r"field 'shape\.sfm\.views': is 2 \(expected ≥ 3\)"),
+        ({"segmentation": {"contour_level": 1.5}}, r"contour_level.*from 0\.01 to 0\.99"),
     ],
 )
 def test_bad_config_names_file_and_key(data, pattern):

@@ -7,7 +7,16 @@ Exit codes: 0 every experiment completed; 3 some fragments failed (their experim
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Sequence
 from typing import Any
+
+from tqdm import tqdm
+
+from fragtrack.config import PipelineConfig
+from fragtrack.io.store import ArtifactStore
+from fragtrack.steps.archive import in_process_runner, run_archive, summary
+from fragtrack.steps.experiment import ExperimentJob, ExperimentResult
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -40,3 +49,26 @@ def exit_code(outcome: dict[str, Any]) -> int:
     if outcome["failed"]:
         return EXIT_FAILED
     return EXIT_PARTIAL if outcome["partial"] else EXIT_OK
+
+
+def run_here(
+    jobs: Sequence[ExperimentJob],
+    refused: Sequence[ExperimentResult],
+    store: ArtifactStore,
+    settings: PipelineConfig,
+    *,
+    archive: str | None,
+    quiet: bool,
+) -> dict[str, Any]:
+    """Run the jobs in this process with a bar over the experiments; the summary."""
+    with tqdm(
+        total=len(jobs), unit="experiment", desc="experiments", file=sys.stderr, disable=quiet
+    ) as bar:
+        results = run_archive(
+            jobs,
+            store,
+            settings,
+            in_process_runner(store, quiet=quiet),
+            on_result=lambda _: bar.update(1),
+        )
+    return summary(archive, store.url, [*results, *refused])

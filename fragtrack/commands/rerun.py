@@ -10,15 +10,12 @@ Exit codes: :mod:`fragtrack.commands.outcome`.
 from __future__ import annotations
 
 import argparse
-import sys
 
-from tqdm import tqdm
-
-from fragtrack.commands.outcome import exit_code, result_lines
+from fragtrack.commands.outcome import exit_code, result_lines, run_here
 from fragtrack.commands.prefect_run import call_flow
 from fragtrack.config import PipelineConfig
 from fragtrack.io.store import ArtifactStore
-from fragtrack.steps.archive import in_process_runner, rerun_jobs, run_archive, summary
+from fragtrack.steps.archive import rerun_jobs
 
 NAME = "rerun"
 HELP = "rerun the experiments and fragments of a store that failed, with their recorded settings"
@@ -52,17 +49,7 @@ def run(args: argparse.Namespace) -> int:
         store, failed_only=args.failed, include_unfinished=args.include_unfinished
     )
     if args.in_process or not jobs:
-        with tqdm(
-            total=len(jobs), unit="experiment", desc="rerun", file=sys.stderr, disable=args.quiet
-        ) as bar:
-            results = run_archive(
-                jobs,
-                store,
-                PipelineConfig(),
-                in_process_runner(store, quiet=args.quiet),
-                on_result=lambda _: bar.update(1),
-            )
-        outcome = summary(None, store.url, [*results, *unknown])
+        outcome = run_here(jobs, unknown, store, PipelineConfig(), archive=None, quiet=args.quiet)
     else:
         from flows.rerun import rerun_flow  # Prefect only where a command runs on it
 

@@ -17,18 +17,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from fragtrack.commands.outcome import exit_code, result_lines
+from fragtrack.commands.outcome import exit_code, result_lines, run_here
 from fragtrack.commands.prefect_run import call_flow
 from fragtrack.config import PipelineConfig, config_to_dict, load_config
 from fragtrack.errors import InputError
 from fragtrack.io.store import ArtifactStore
-from fragtrack.steps.archive import (
-    archive_jobs,
-    fresh_results,
-    in_process_runner,
-    run_archive,
-    summary,
-)
+from fragtrack.steps.archive import archive_jobs, fresh_results, summary
 from fragtrack.steps.segment import check_segmentation
 
 NAME = "run"
@@ -89,17 +83,9 @@ def run(args: argparse.Namespace) -> int:
     if len(fresh) == len(jobs) and not refused:  # nothing to do: no server, no flow
         outcome = summary(str(args.archive), store.url, list(fresh.values()))
     elif args.in_process:
-        with tqdm(
-            total=len(jobs), unit="experiment", desc="archive", file=sys.stderr, disable=args.quiet
-        ) as bar:
-            results = run_archive(
-                jobs,
-                store,
-                settings,
-                in_process_runner(store, quiet=args.quiet),
-                on_result=lambda _: bar.update(1),
-            )
-        outcome = summary(str(args.archive), store.url, [*results, *refused])
+        outcome = run_here(
+            jobs, refused, store, settings, archive=str(args.archive), quiet=args.quiet
+        )
     else:
         outcome = _on_prefect(args, settings, len(jobs) + len(refused))
     for line in result_lines(outcome):

@@ -8,6 +8,7 @@ step's module, nothing else.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -22,6 +23,10 @@ from fragtrack.segmentation.background import BackgroundModel
 
 Outputs = dict[str, str]
 """Store key → SHA-256 of the bytes written there."""
+
+_TRACKING_KEPT = 4
+_TRACKING: dict[tuple[str, ...], TrackingTables] = {}
+_TRACKING_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True, eq=False)
@@ -143,13 +148,29 @@ class ExperimentStore:
         }
 
     def read_tracking(self) -> TrackingTables:
-        """Tracks, detections and points of the track stage, read once per instance."""
-        if self._tracking is None:
-            self._tracking = TrackingTables(
-                tracks=self.store.read_table(self.keys.tracked, TRACKS),
-                detections=self.store.read_table(self.keys.detections, DETECTIONS),
-                points=self.store.read_table(self.keys.points, POINTS),
-            )
+        """Tracks, detections and points of the track stage, read once per instance and, for
+        a local store, once per process while the files are unchanged (every fragment's
+        shape unit reads them: an experiment's fragments in one process share one read)."""
+        if self._tracking is not None:
+            return self._tracking
+        keys = (self.keys.tracked, self.keys.detections, self.keys.points)
+        stamp = None
+        if self.store.local:
+            stamp = (self.store.url, *(self.store.stored_digest(key) for key in keys))
+            cached = _TRACKING.get(stamp)
+            if cached is not None:
+                self._tracking = cached
+                return cached
+        self._tracking = TrackingTables(
+            tracks=self.store.read_table(self.keys.tracked, TRACKS),
+            detections=self.store.read_table(self.keys.detections, DETECTIONS),
+            points=self.store.read_table(self.keys.points, POINTS),
+        )
+        if stamp is not None:
+            with _TRACKING_LOCK:
+                while len(_TRACKING) >= _TRACKING_KEPT:
+                    _TRACKING.pop(next(iter(_TRACKING)))
+                _TRACKING[stamp] = self._tracking
         return self._tracking
 
     def track_ids(self) -> list[int]:

@@ -22,7 +22,7 @@ from tqdm import tqdm
 
 from fragtrack.config import PipelineConfig
 from fragtrack.io.experiment_store import ExperimentStore
-from fragtrack.io.manifest import fresh_entry, read_entry, record_stage
+from fragtrack.io.manifest import ManifestEntry, fresh_entry, read_entry, record_stage
 from fragtrack.io.store import ArtifactStore
 from fragtrack.steps.declared import StepContext, WorkUnit
 
@@ -79,14 +79,7 @@ def execute_unit(unit: WorkUnit, store: ArtifactStore, settings: PipelineConfig)
     key = unit.cache_key(settings)
     fresh = fresh_entry(store, unit.experiment_id, unit.stage, unit.fragment_id, key)
     if fresh is not None:
-        return StepReference(
-            unit.experiment_id,
-            unit.stage,
-            unit.fragment_id,
-            cached=True,
-            outputs=dict(fresh.outputs),
-            problems=fresh.problems,
-        )
+        return _reference(fresh, cached=True)
     context = StepContext(unit.experiment_dir, ExperimentStore(store, unit.experiment_id))
     problems = _ThreadProblems()
     logger = logging.getLogger(PROBLEM_LOGGER)
@@ -113,11 +106,15 @@ def execute_unit(unit: WorkUnit, store: ArtifactStore, settings: PipelineConfig)
         logger.removeHandler(problems)
     entry = read_entry(store, unit.experiment_id, unit.stage, unit.fragment_id)
     assert entry is not None  # record_stage has just written it
+    return _reference(entry, cached=False)
+
+
+def _reference(entry: ManifestEntry, *, cached: bool) -> StepReference:
     return StepReference(
-        unit.experiment_id,
-        unit.stage,
-        unit.fragment_id,
-        cached=False,
+        entry.experiment_id,
+        entry.stage,
+        entry.fragment_id,
+        cached=cached,
         outputs=dict(entry.outputs),
         problems=entry.problems,
     )

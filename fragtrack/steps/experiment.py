@@ -55,8 +55,8 @@ RUN_STAGE = "run"
 """The manifest entry of a whole experiment run."""
 STEPS: tuple[Step, ...] = (VALIDATE, BACKGROUND, SEGMENT, TRACK, SHAPE, EXPORT)
 """Every step of an experiment, in the order they run."""
-NOT_RESULT_SECTIONS = ("orchestration", "synth")
-"""Config sections that cannot change a result (how the run is spread, the generator)."""
+NOT_RESULT_SECTIONS = ("orchestration",)
+"""Config sections that cannot change a result (how the run is spread)."""
 
 
 @dataclass(frozen=True)
