@@ -24,6 +24,10 @@ track that matched it in most frames; over the frames where that track was measu
   fragments);
 - velocity error: mean of |‖v‖/‖v_true‖ − 1| in %, with the smoothed velocity; direction error:
   mean angle between v and v_true (degrees);
+- velocity vector error: median over frames of |v − v_true| / |v_true| in %, with the smoothed
+  velocity, and the same (and the speed error) with the free-flight fit's velocity
+  (``vx_flight_mm_s…``); with the run's fragments table, the launch velocity's vector error
+  and whether the truth lies within 2 standard uncertainties in every component;
 - gravity error: the acceleration fitted to the centres (``x_centre_mm…``: the raw points, or
   with a hull those less the silhouette-centroid bias) against the true g, in % of |g|.
 """
@@ -45,6 +49,9 @@ _POSITION = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
 _FILTERED = ["x_mm", "y_mm", "z_mm"]
 _CENTRE = ["x_centre_mm", "y_centre_mm", "z_centre_mm"]
 _VELOCITY = ["vx_smooth_mm_s", "vy_smooth_mm_s", "vz_smooth_mm_s"]
+_FLIGHT = ["vx_flight_mm_s", "vy_flight_mm_s", "vz_flight_mm_s"]
+_LAUNCH = ["vx_launch_mm_s", "vy_launch_mm_s", "vz_launch_mm_s"]
+_LAUNCH_SIGMA = ["vx_launch_sigma_mm_s", "vy_launch_sigma_mm_s", "vz_launch_sigma_mm_s"]
 _TRUE_POSITION = ["tx_mm", "ty_mm", "tz_mm"]
 _TRUE_VELOCITY = ["vx_mm_s", "vy_mm_s", "vz_mm_s"]
 
@@ -199,8 +206,21 @@ def _fragment_motion(
     speed = np.linalg.norm(velocity, axis=1)
     true_speed = np.linalg.norm(true_velocity, axis=1)
     cosine = np.sum(velocity * true_velocity, axis=1) / np.maximum(speed * true_speed, 1e-12)
+    flight = rows[_FLIGHT].to_numpy(np.float64)
+    flight_error = np.linalg.norm(flight - true_velocity, axis=1) / true_speed
     out = {
         "frames": float(len(rows)),
+        "velocity_vector_error_pct": float(
+            100.0 * np.median(np.linalg.norm(velocity - true_velocity, axis=1) / true_speed)
+        ),
+        "flight_velocity_error_pct": float(100.0 * np.median(flight_error))
+        if np.all(np.isfinite(flight))
+        else float("nan"),
+        "flight_speed_error_pct": float(
+            100.0 * np.mean(np.abs(np.linalg.norm(flight, axis=1) / true_speed - 1.0))
+        )
+        if np.all(np.isfinite(flight))
+        else float("nan"),
         "position_rmse_mm": float(np.sqrt(np.mean(np.sum(error**2, axis=1)))),
         "position_jitter_mm": float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))),
         "centroid_offset_mm": float(np.linalg.norm(error.mean(axis=0))),
@@ -215,6 +235,27 @@ def _fragment_motion(
             100.0 * np.linalg.norm(acceleration - gravity_mm_s2) / np.linalg.norm(gravity_mm_s2)
         )
     return out
+
+
+def _launch(
+    results: pd.DataFrame, track_id: int, poses: pd.DataFrame, fragment_id: int
+) -> dict[str, float]:
+    """Launch velocity error (% of the true speed) and its components' z-scores."""
+    row = results[results["track_id"] == track_id]
+    nan = {"launch_velocity_error_pct": float("nan"), "launch_z_max": float("nan")}
+    if row.empty or not np.all(np.isfinite(row[_LAUNCH].to_numpy(np.float64))):
+        return nan
+    truth = poses[poses["fragment_id"] == fragment_id]
+    at = truth.iloc[int(np.argmin(np.abs(truth["t_s"].to_numpy() - row["launch_t_s"].iloc[0])))]
+    true_velocity = at[_TRUE_VELOCITY].to_numpy(np.float64)
+    error = row[_LAUNCH].to_numpy(np.float64)[0] - true_velocity
+    sigma = row[_LAUNCH_SIGMA].to_numpy(np.float64)[0]
+    return {
+        "launch_velocity_error_pct": float(
+            100.0 * np.linalg.norm(error) / np.linalg.norm(true_velocity)
+        ),
+        "launch_z_max": float(np.max(np.abs(error) / np.maximum(sigma, 1e-12))),
+    }
 
 
 @dataclass(frozen=True)
@@ -235,8 +276,14 @@ def evaluate_tracking(
     *,
     min_area_px: float = 20.0,
     gate_mm: float = 2.0,
+    results: pd.DataFrame | None = None,
 ) -> TrackingEvaluation:
-    """MOT events and per-fragment motion figures of one experiment (module docstring)."""
+    """MOT events and per-fragment motion figures of one experiment (module docstring).
+
+    With ``results`` (the run's fragments table), also each fragment's launch velocity
+    against the truth at its launch time: the vector error and whether every component lies
+    within 2 standard uncertainties.
+    """
     gravity = np.asarray(list(gravity_mm_s2), dtype=np.float64)
     if gravity.shape != (3,):
         raise InputError(f"is {gravity}", field="gravity_mm_s2", expected="3 numbers")
@@ -262,6 +309,8 @@ def evaluate_tracking(
                 truth = keyed.loc[[(fragment_id, int(f)) for f in rows["frame"]]]
                 line["track_id"] = track_id
                 line.update(_fragment_motion(rows, truth, diameters[fragment_id], gravity))
+                if results is not None:
+                    line.update(_launch(results, track_id, poses, fragment_id))
         lines.append(line)
     return TrackingEvaluation(accumulator, pd.DataFrame(lines), owner)
 
@@ -289,6 +338,11 @@ def summarize_fragments(per_fragment: pd.DataFrame) -> dict[str, float]:
                 "velocity_error_pct",
                 "direction_error_deg",
                 "gravity_error_pct",
+                "velocity_vector_error_pct",
+                "flight_velocity_error_pct",
+                "flight_speed_error_pct",
+                "launch_velocity_error_pct",
+                "launch_within_2_sigma",
             )
         }
     done = per_fragment.dropna(subset=["position_rmse_mm"])
@@ -307,7 +361,26 @@ def summarize_fragments(per_fragment: pd.DataFrame) -> dict[str, float]:
         "gravity_error_pct": float(np.nanmedian(done["gravity_error_pct"]))
         if done["gravity_error_pct"].notna().any()
         else float("nan"),
+        **{
+            name: _median(done, name)
+            for name in (
+                "velocity_vector_error_pct",
+                "flight_velocity_error_pct",
+                "flight_speed_error_pct",
+                "launch_velocity_error_pct",
+            )
+        },
+        "launch_within_2_sigma": float(np.mean(done["launch_z_max"].dropna() <= 2.0))
+        if "launch_z_max" in done and done["launch_z_max"].notna().any()
+        else float("nan"),
     }
+
+
+def _median(frame: pd.DataFrame, column: str) -> float:
+    """The median of a column over fragments (NaN when absent or all NaN)."""
+    if column not in frame or not frame[column].notna().any():
+        return float("nan")
+    return float(np.nanmedian(frame[column]))
 
 
 def shape_pairs(

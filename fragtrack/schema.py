@@ -282,8 +282,16 @@ TRACKS = TableSchema(
         ("ax_smooth_mm_s2", "float64", "smoothed acceleration"),
         ("ay_smooth_mm_s2", "float64", ""),
         ("az_smooth_mm_s2", "float64", ""),
+        (
+            "vx_flight_mm_s",
+            "float64",
+            "velocity of the free-flight fit of the whole track (fragtrack.tracking.free_flight: "
+            "parabola under gravity, spin-periodic wobble modelled); NaN without a fit",
+        ),
+        ("vy_flight_mm_s", "float64", ""),
+        ("vz_flight_mm_s", "float64", ""),
     ),
-    version=2,  # 2: the centre columns (x/y/z_centre_mm, centre_source) came in
+    version=3,  # 2: the centre columns came in; 3: the free-flight velocity
 )
 
 FRAGMENTS = TableSchema(
@@ -319,12 +327,31 @@ FRAGMENTS = TableSchema(
         ("sphericity", "float64", "pi^(1/3) (6V)^(2/3) / A of the hull mesh"),
         ("prior_version", "int64", "version of the shape prior (fragtrack/data)"),
         ("prior_extrapolated", "bool", "a hull feature lay outside the prior's calibration"),
-        ("speed_mm_s", "float64", "mean speed over the track (fragtrack.tracking.motion)"),
+        (
+            "speed_mm_s",
+            "float64",
+            "mean speed over the track: of the free-flight fit, else of the smoothed velocity",
+        ),
         ("kinetic_energy_j", "float64", "½ mass_g speed² in J"),
+        ("launch_t_s", "float64", "time of the track's first measured frame: launch values"),
+        ("vx_launch_mm_s", "float64", "free-flight velocity at launch_t_s, rig frame"),
+        ("vy_launch_mm_s", "float64", ""),
+        ("vz_launch_mm_s", "float64", ""),
+        ("vx_launch_sigma_mm_s", "float64", "standard uncertainty (HAC) of vx_launch_mm_s"),
+        ("vy_launch_sigma_mm_s", "float64", ""),
+        ("vz_launch_sigma_mm_s", "float64", ""),
+        ("speed_launch_mm_s", "float64", "|v| at launch_t_s"),
+        ("speed_launch_sigma_mm_s", "float64", "standard uncertainty of speed_launch_mm_s"),
+        (
+            "wobble_rad_s",
+            "float64",
+            "angular frequency of the centre's spin-periodic wobble in the fit (NaN: none kept)",
+        ),
+        ("flight_residual_mm", "float64", "RMS of the centres about the free-flight fit"),
         ("mesh_file", "string", "meshes/<track_id>.glb (metres); empty without hull"),
         ("spin_rad_s", "float64", "rotation rate from the SfM poses (sfm only; NaN otherwise)"),
     ),
-    version=2,  # 2: spin_rad_s came in, with the sfm method
+    version=3,  # 2: spin_rad_s came in, with the sfm method; 3: the free-flight launch
 )
 
 ALL_SCHEMAS: dict[str, TableSchema] = {

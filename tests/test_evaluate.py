@@ -81,6 +81,7 @@ def _tracks(poses: pd.DataFrame, offset: np.ndarray, noise_mm: float, seed: int)
                 velocity_sigma_mm_s=1.0, x_smooth_mm=raw[0], y_smooth_mm=raw[1],
                 z_smooth_mm=raw[2], vx_smooth_mm_s=v[0], vy_smooth_mm_s=v[1],
                 vz_smooth_mm_s=v[2], ax_smooth_mm_s2=0.0, ay_smooth_mm_s2=0.0, az_smooth_mm_s2=0.0,
+                vx_flight_mm_s=v[0], vy_flight_mm_s=v[1], vz_flight_mm_s=v[2],
             )
         )  # fmt: skip
     return from_records(rows, TRACKS)

@@ -150,6 +150,9 @@ def evaluate_archive(
             continue
         truth = read_ground_truth(folder)
         counts = detection_counts(detections, truth.projections, min_area_px=min_area_px)
+        results = (
+            store.read_table(keys.fragments, FRAGMENTS) if store.exists(keys.fragments) else None
+        )
         tracking = evaluate_tracking(
             tracks,
             truth.poses,
@@ -157,6 +160,7 @@ def evaluate_archive(
             truth.fragments,
             experiment.gravity_rig_mm_s2,
             min_area_px=min_area_px,
+            results=results,
         )
         all_counts += counts
         accumulators.append(tracking.accumulator)

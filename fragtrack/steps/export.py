@@ -16,16 +16,17 @@ from fragtrack.steps.shape import fragment_rows
 
 
 def merge_centred_tracks(outputs: ExperimentStore, fragments: pd.DataFrame) -> pd.DataFrame:
-    """The track stage's table with the re-centred rows of every fragment that has them.
+    """The track stage's table with each fragment's rows from its shape step (re-centred
+    where it has a hull or SfM, with the free-flight velocity).
 
-    The rows of fragments without a hull (or ``failed``) stay as tracking wrote them, with
-    their silhouette centre; the track stage's own table is read, never changed.
+    The rows of ``failed`` fragments stay as tracking wrote them; the track stage's own table
+    is read, never changed.
     """
     tracks = outputs.read_tracking().tracks
-    with_hull = fragments[(fragments["status"] == "ok") & (fragments["mesh_file"] != "")]
+    done = fragments[fragments["status"] != "failed"]
     replaced = [
         table
-        for track_id in sorted(int(t) for t in with_hull["track_id"])
+        for track_id in sorted(int(t) for t in done["track_id"])
         if (table := outputs.read_centred_track(track_id)) is not None
     ]
     if replaced:

@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 import pandas as pd
 
-from fragtrack.config import MotionConfig, ShapeConfig
+from fragtrack.config import MotionConfig, ShapeConfig, TrackingConfig
 from fragtrack.errors import FrameReadError, GeometryError
 from fragtrack.io.archive import Experiment
 from fragtrack.io.experiment_store import ExperimentStore, Outputs, TrackingTables
@@ -42,6 +42,7 @@ from fragtrack.shape.rotating.reconstruct import (
 from fragtrack.steps.declared import Step, StepContext
 from fragtrack.steps.track import tracking_cameras
 from fragtrack.tracking.centre import registered_centres
+from fragtrack.tracking.free_flight import FLIGHT_VELOCITY, flight_of_track, launch_columns
 from fragtrack.tracking.motion import kinetic_energy_j, smooth_tracks
 
 log = logging.getLogger(__name__)
@@ -55,8 +56,10 @@ def reconstruct_one(
     shape: ShapeConfig,
     motion: MotionConfig,
     prior: ShapePrior,
+    gravity_mm_s2: np.ndarray,
 ) -> tuple[dict[str, object], Outputs]:
-    """Reconstruct one fragment; write its GLB and re-centred track rows.
+    """Reconstruct one fragment; write its GLB and its track rows (re-centred where a hull
+    or SfM gives the centre of mass) with the free-flight fit's velocity.
 
     Returns
     -------
@@ -141,9 +144,11 @@ def reconstruct_one(
             level="hull" if shape.hull_centre == "full" else "silhouette",
             mesh=mesh,
         )
-    if registered is not None:
-        written.update(outputs.write_centred_track(track_id, registered[0]))
-        _update_motion(row, registered[0])
+    rows = registered[0] if registered is not None else track_rows
+    rows, flight = flight_of_track(rows, gravity_mm_s2, experiment.fps)
+    written.update(outputs.write_centred_track(track_id, rows))
+    _update_motion(row, rows)
+    row.update(launch_columns(flight))
     return row, written
 
 
@@ -185,10 +190,13 @@ def _rotating(
 
 
 def _update_motion(row: dict[str, object], rows: pd.DataFrame) -> None:
-    """Speed (mean over the measured frames) and kinetic energy of a row from track rows."""
+    """Speed (mean over the measured frames, of the free-flight fit where there is one) and
+    kinetic energy of a row from its track rows."""
     measured = rows[rows["status"] == "measured"]
-    velocity = measured[["vx_smooth_mm_s", "vy_smooth_mm_s", "vz_smooth_mm_s"]]
-    speeds = np.linalg.norm(velocity.to_numpy(np.float64), axis=1)
+    flight = measured[FLIGHT_VELOCITY].to_numpy(np.float64)
+    smooth = measured[["vx_smooth_mm_s", "vy_smooth_mm_s", "vz_smooth_mm_s"]].to_numpy(np.float64)
+    velocity = flight if np.all(np.isfinite(flight)) and len(flight) else smooth
+    speeds = np.linalg.norm(velocity, axis=1)
     speeds = speeds[np.isfinite(speeds)]
     speed = float(np.mean(speeds)) if len(speeds) else float("nan")
     row["speed_mm_s"] = speed
@@ -198,24 +206,32 @@ def _update_motion(row: dict[str, object], rows: pd.DataFrame) -> None:
 
 
 def shape_fragment_action(
-    context: StepContext, *, fragment_id: int, shape: ShapeConfig, motion: MotionConfig
+    context: StepContext,
+    *,
+    fragment_id: int,
+    shape: ShapeConfig,
+    motion: MotionConfig,
+    tracking: TrackingConfig,
 ) -> Outputs:
-    """Reconstruct one fragment; write its row, mesh and re-centred track rows."""
+    """Reconstruct one fragment; write its row, mesh and track rows."""
     outputs = context.outputs
+    experiment = context.experiment()
+    gravity = np.asarray(tracking.gravity_mm_s2 or experiment.gravity_rig_mm_s2, np.float64)
     row, written = reconstruct_one(
         outputs,
-        context.experiment(),
+        experiment,
         outputs.read_tracking(),
         fragment_id,
         shape,
         motion,
         shipped_prior(),
+        gravity,
     )
     outputs.delete_fragment_outputs(fragment_id, keep=written)  # an earlier run's, not ours
     return {**written, **outputs.write_fragment_row(fragment_id, from_records([row], FRAGMENTS))}
 
 
-SHAPE = Step("shape", "fragment", ("shape", "motion"), shape_fragment_action)
+SHAPE = Step("shape", "fragment", ("shape", "motion", "tracking"), shape_fragment_action)
 
 
 def fragment_rows(outputs: ExperimentStore, fragment_ids: list[int]) -> pd.DataFrame:

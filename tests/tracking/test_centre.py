@@ -214,11 +214,11 @@ def test_merge_puts_the_centred_rows_of_fragments_with_a_hull_into_tracks(tmp_pa
     )
     outputs.write_tracking(empty(DETECTIONS), empty(MATCHES), empty(POINTS), tracks)
     centred = centre_track(tracks[tracks["track_id"] == 3], shape.mesh, cameras[0], cameras[1])
-    for track_id in (3, 4):  # 4 has a stale centred table from a run that had a hull
+    for track_id in (3, 4):  # 4 failed after an earlier run wrote its table
         table = centred.assign(track_id=track_id)
         outputs.write_centred_track(track_id, table)
     fragments = pd.DataFrame(
-        {"track_id": [3, 4], "status": ["ok", "no_frames"], "mesh_file": ["meshes/3.glb", ""]}
+        {"track_id": [3, 4], "status": ["ok", "failed"], "mesh_file": ["meshes/3.glb", ""]}
     )
     merged = merge_centred_tracks(outputs, fragments)
     outputs.write_tracks(merged)
@@ -226,7 +226,7 @@ def test_merge_puts_the_centred_rows_of_fragments_with_a_hull_into_tracks(tmp_pa
     pd.testing.assert_frame_equal(back, merged)
     three, four = back[back["track_id"] == 3], back[back["track_id"] == 4]
     assert set(three["centre_source"]) == {"hull"}
-    assert set(four["centre_source"]) == {"silhouette"}  # no hull now: left as tracked
+    assert set(four["centre_source"]) == {"silhouette"}  # failed: left as tracked
     np.testing.assert_array_equal(three["x_raw_mm"], tracks[tracks["track_id"] == 3]["x_raw_mm"])
     assert not np.allclose(three["x_centre_mm"], three["x_raw_mm"])
     # the track stage's table is never changed: merging again writes the same tracks

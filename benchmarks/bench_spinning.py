@@ -1,0 +1,153 @@
+"""Spinning fragments through the whole chain, on rigs the methods were not fitted on.
+
+Synthesizes ``rotating`` experiments (100–300 rad/s) and ``clean`` ones (no spin) at several
+working distances, bit depths and seeds, runs them in this process with the default
+settings, and evaluates them against the truth: per fragment the velocity vector error of
+the smoothed velocity (short local fits) and of the free-flight fit over the whole track
+(``vx_flight_mm_s``), the launch velocity's error and whether the truth lies within its
+2σ in every component, the volume bound's validity, the volume estimate's error, which
+fragments were found turning, and the time of the shape stage per fragment.
+
+Run: ``.venv/bin/python -m benchmarks.bench_spinning [--frames 300] [--fragments 2]
+[--seeds 11,12] [--distances 300,600,900] [--bit-depth 8]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from fragtrack.commands.evaluate import evaluate_archive
+from fragtrack.config import PipelineConfig, SynthConfig
+from fragtrack.io.manifest import read_manifest
+from fragtrack.io.store import ArtifactStore
+from fragtrack.schema import FRAGMENTS
+from fragtrack.steps.archive import run_archive_in_process
+from fragtrack.synth.archive import synthesize_archive
+
+COLUMNS = (
+    "velocity_vector_error_pct",
+    "flight_velocity_error_pct",
+    "flight_speed_error_pct",
+    "launch_velocity_error_pct",
+    "launch_z_max",
+)
+
+
+def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
+    archive, store_dir = root / "archive", root / "store"
+    synthesize_archive(archive, synth)
+    store = ArtifactStore(store_dir)
+    start = time.perf_counter()
+    results = run_archive_in_process(archive, store, PipelineConfig())
+    run_s = time.perf_counter() - start
+    evaluation = evaluate_archive(store, str(archive))
+    lines = []
+    for result in results:
+        experiment = evaluation["experiments"].get(result.experiment_id, {})
+        shapes = {int(row["track_id"]): row for row in experiment.get("shape_fragments", [])}
+        fragments = store.read_table(f"{result.experiment_id}/fragments.parquet", FRAGMENTS)
+        shape_s = {
+            e.fragment_id: e.duration_s
+            for e in read_manifest(store, result.experiment_id).fragments("shape")
+        }
+        for row in experiment.get("tracking_fragments", []):
+            track_id = int(row["track_id"])
+            if track_id < 0:
+                continue
+            mine = fragments[fragments["track_id"] == track_id]
+            true = float(shapes.get(track_id, {}).get("true_volume_mm3", np.nan))
+            ok = len(mine) and mine["status"].iloc[0] == "ok"
+            first = mine.iloc[0] if ok else None
+            lines.append(
+                {
+                    "scenario": synth.scenario,
+                    "distance_mm": synth.working_distance_mm,
+                    "seed": synth.seed,
+                    "track_id": track_id,
+                    **{name: row.get(name, np.nan) for name in COLUMNS},
+                    "method": mine["method"].iloc[0] if len(mine) else "",
+                    "frames_used": int(mine["frames_used"].iloc[0]) if len(mine) else -1,
+                    "volume_error_pct": 100.0 * (first["volume_mm3"] / true - 1.0)
+                    if first is not None
+                    else np.nan,
+                    "bound_holds": float(true <= first["volume_bound_hi_mm3"])
+                    if first is not None
+                    else np.nan,
+                    "interval_holds": float(
+                        first["volume_lo_mm3"] <= true <= first["volume_hi_mm3"]
+                    )
+                    if first is not None
+                    else np.nan,
+                    "shape_s": shape_s.get(track_id, np.nan),
+                }
+            )
+    return pd.DataFrame(lines), run_s
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--fragments", type=int, default=2)
+    parser.add_argument("--size", type=int, default=512)
+    parser.add_argument("--seeds", default="11,12")
+    parser.add_argument("--distances", default="300,600,900")
+    parser.add_argument("--bit-depth", type=int, default=8, choices=(8, 12, 16))
+    parser.add_argument("--scenarios", default="rotating,clean")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    tables = []
+    load = os.getloadavg()[0]
+    started = time.perf_counter()
+    for scenario in args.scenarios.split(","):
+        for distance in (float(d) for d in args.distances.split(",")):
+            for seed in (int(s) for s in args.seeds.split(",")):
+                synth = dataclasses.replace(
+                    SynthConfig(),
+                    experiments=1,
+                    fragments=args.fragments,
+                    frames=args.frames,
+                    size_px=args.size,
+                    scenario=scenario,
+                    seed=seed,
+                    bit_depth=args.bit_depth,
+                    working_distance_mm=distance,
+                    field_of_view_mm=120.0 * distance / 300.0,
+                    board_views=6,
+                    sphere_views=1,
+                )
+                with tempfile.TemporaryDirectory(prefix="fragtrack-bench-spin-") as tmp:
+                    table, run_s = _one(Path(tmp), synth)
+                print(
+                    f"{scenario} {distance:.0f} mm seed {seed}: {len(table)} tracked, {run_s:.0f} s"
+                )
+                tables.append(table)
+    table = pd.concat(tables, ignore_index=True)
+    pd.set_option("display.width", 200)
+    print(table.round(3).to_string(index=False))
+    for scenario, group in table.groupby("scenario"):
+        print(
+            f"\n{scenario}: {len(group)} fragments; median velocity vector error smoothed "
+            f"{group.velocity_vector_error_pct.median():.3f} %, free flight "
+            f"{group.flight_velocity_error_pct.median():.3f} %, launch "
+            f"{group.launch_velocity_error_pct.median():.3f} %; flight speed "
+            f"{group.flight_speed_error_pct.median():.3f} %; launch within 2σ "
+            f"{np.mean(group.launch_z_max <= 2.0):.2f}; bound holds "
+            f"{group.bound_holds.mean():.2f}; 90 % interval holds "
+            f"{group.interval_holds.mean():.2f}; volume |error| median "
+            f"{group.volume_error_pct.abs().median():.1f} %; shape stage median "
+            f"{group.shape_s.median():.1f} s per fragment"
+        )
+    print(f"\nload before {load:.2f}; {time.perf_counter() - started:.0f} s in all")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
