@@ -354,7 +354,6 @@ class SfmConfig(Checked):
     ``sfm``, ``carving``, ``reconstruct``)."""
 
     RANGES: ClassVar[dict[str, Bounds]] = {
-        "spin_evidence": (0, None),
         "views": (3, None),
         "min_registered": (3, None),
         "pad_px": (0, None),
@@ -375,13 +374,10 @@ class SfmConfig(Checked):
     }
 
     mode: Literal["auto", "never"] = "auto"
-    """``auto``: a fragment whose silhouettes change as it turns (``spin_evidence``) is
-    reconstructed by SfM from one camera, and falls back to the two-view hull when SfM fails;
-    ``never``: the two-view hull only. (Not ``off``: YAML reads a bare off as false.)"""
-    spin_evidence: float = 0.15
-    """Turning is evident when, in either camera, the depth-scaled silhouette area spreads
-    (10th to 90th percentile) by more than this fraction of its median. A fragment that does
-    not rotate changes it by ≤ 5 % along its track (the perspective change, measured)."""
+    """``auto``: a fragment that turns (one rigid body does not explain all its silhouettes,
+    :mod:`fragtrack.shape.rotating.turning`) is reconstructed by SfM from one camera, and gets
+    the smallest hull of one instant when SfM fails; ``never``: that hull without SfM. (Not
+    ``off``: YAML reads a bare off as false.)"""
     views: int = 48
     """Frames of the track given to SfM, evenly spaced among the usable ones."""
     min_registered: int = 12

@@ -37,7 +37,7 @@ from fragtrack.errors import InputError
 from fragtrack.records import Camera
 from fragtrack.schema import FRAGMENTS
 from fragtrack.segmentation.contours import contour_from_flat
-from fragtrack.shape.hull import fragment_hull
+from fragtrack.shape.hull import HullResult, fragment_hull
 from fragtrack.shape.prior import ShapePrior
 from fragtrack.shape.volume import estimate_volume, fragment_properties
 from fragtrack.tracking.motion import kinetic_energy_j
@@ -229,14 +229,16 @@ def reconstruct_fragment(
     track_id: int,
     config: ShapeConfig | None = None,
     prior: ShapePrior | None = None,
+    hull: HullResult | None = None,
 ) -> tuple[dict[str, object], trimesh.Trimesh | None]:
     """The FRAGMENTS row of one fragment and its hull mesh (object frame, mm) or None.
 
     A fragment without a hull (one view only, degenerate contours) gets its status and reason
-    in the row, never an exception.
+    in the row, never an exception. ``hull``: one built already (else from ``inputs``).
     """
     config = config or ShapeConfig()
-    hull = fragment_hull(inputs.contours_by_frame, cameras, inputs.positions_mm, config)
+    if hull is None:
+        hull = fragment_hull(inputs.contours_by_frame, cameras, inputs.positions_mm, config)
     estimate = estimate_volume(hull, prior)
     row: dict[str, object] = {
         "experiment_id": experiment_id,

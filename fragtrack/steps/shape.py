@@ -6,10 +6,11 @@ the fragments table and, where a hull or SfM gives its centre of mass, its track
 re-smoothed from those centres (:mod:`fragtrack.tracking.centre`; the row's volume and mesh
 stay the first hull's).
 
-A fragment that turns (``shape.sfm``, :func:`fragtrack.shape.rotating.reconstruct.spin_evidence`)
-is reconstructed by SfM instead (``docs/sfm.md``). When SfM fails, it gets the two-view hull of
-one instant: the hulls of several instants of a turning fragment would cut each other below
-it, and the hull-centre correction assumes that it does not turn.
+A fragment that turns (:func:`fragtrack.shape.rotating.turning.rigid_margin`: one rigid body
+that does not turn cannot explain all its silhouettes) is reconstructed by SfM instead
+(``shape.sfm``, ``docs/sfm.md``). Without SfM it gets the smallest hull of one instant: the
+hulls of several instants of a turning fragment would cut each other below it, and the
+hull-centre correction assumes that it does not turn.
 
 An error in a fragment fails that fragment's unit only (recorded with its traceback); the
 export writes it into the fragments table with status ``failed``.
@@ -18,7 +19,6 @@ export writes it into the fragments table with status ``failed``.
 from __future__ import annotations
 
 import logging
-from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -30,6 +30,7 @@ from fragtrack.io.experiment_store import ExperimentStore, Outputs, TrackingTabl
 from fragtrack.io.meshes import mesh_to_glb
 from fragtrack.records import Camera
 from fragtrack.schema import FRAGMENTS, from_records
+from fragtrack.shape.hull import fragment_hull
 from fragtrack.shape.prior import ShapePrior, shipped_prior
 from fragtrack.shape.reconstruct import FragmentInputs, fragment_inputs, reconstruct_fragment
 from fragtrack.shape.rotating.reconstruct import (
@@ -37,7 +38,12 @@ from fragtrack.shape.rotating.reconstruct import (
     reconstruct_rotating,
     rotating_row,
     sfm_centre_rows,
-    spin_evidence,
+)
+from fragtrack.shape.rotating.turning import (
+    area_screened,
+    instant_frames,
+    rigid_margin,
+    smallest_instant_hull,
 )
 from fragtrack.steps.declared import Step, StepContext
 from fragtrack.steps.track import tracking_cameras
@@ -74,9 +80,12 @@ def reconstruct_one(
     inputs = fragment_inputs(
         track_id, tables.tracks, tables.detections, tables.points, tuple(cameras)
     )
-    evidence = _turns(inputs, cameras, shape)
-    turning = bool(np.isfinite(evidence) and evidence > shape.sfm.spin_evidence)
-    rotating = _rotating(experiment, inputs, cameras, shape, track_id, evidence)
+    hull = fragment_hull(inputs.contours_by_frame, cameras, inputs.positions_mm, shape)
+    margin = rigid_margin(
+        hull, inputs.contours_by_frame, inputs.positions_mm, cameras, shape.pixel_band_px
+    )
+    turning = margin < 0.0 or area_screened(hull)
+    rotating = _rotating(experiment, inputs, cameras, shape, track_id) if turning else None
     if rotating is not None:
         row = rotating_row(
             rotating,
@@ -87,21 +96,26 @@ def reconstruct_one(
         )
         mesh = rotating.mesh
     else:
-        if turning:
+        if turning:  # the hulls of several instants of a turning fragment cut each other
             log.warning(
-                "turns (area spread %.2f) without SfM: it gets the two-view hull of one instant",
-                evidence,
+                "turns (%s) without SfM: it gets the smallest hull of one instant",
+                f"one rigid body leaves {-100.0 * margin:.1f} % of a silhouette unexplained"
+                if margin < 0.0
+                else "its silhouette areas disagree",
             )
-        # the hulls of several instants of a turning fragment cut each other below it
-        config = replace(shape, max_frames=1) if turning else shape
+            frames = instant_frames(inputs.contours_by_frame, 2 * shape.max_frames)
+            hull = smallest_instant_hull(
+                inputs.contours_by_frame, cameras, inputs.positions_mm, frames, shape
+            )
         row, mesh = reconstruct_fragment(
             inputs,
             cameras,
             experiment.density_g_cm3,
             experiment_id=experiment.experiment_id,
             track_id=track_id,
-            config=config,
+            config=shape,
             prior=prior,
+            hull=hull,
         )
     if mesh is not None:
         extras: dict[str, object] = {
@@ -152,25 +166,17 @@ def reconstruct_one(
     return row, written
 
 
-def _turns(inputs: FragmentInputs, cameras: dict[str, Camera], shape: ShapeConfig) -> float:
-    """The fragment's spin evidence, NaN when SfM is off or there are too few frames."""
-    if shape.sfm.mode == "never":
-        return float("nan")
-    return spin_evidence(inputs.contours_by_frame, inputs.positions_mm, cameras)
-
-
 def _rotating(
     experiment: Experiment,
     inputs: FragmentInputs,
     cameras: dict[str, Camera],
     shape: ShapeConfig,
     track_id: int,
-    evidence: float,
 ) -> RotatingResult | None:
-    """SfM of a fragment that turns (``shape.sfm``); None for one that does not, or when SfM
-    fails (the reason is logged: a problem of the fragment's step)."""
+    """SfM of a fragment that turns (``shape.sfm.mode`` auto); None when it is off or fails
+    (the reason is logged: a problem of the fragment's step)."""
     sfm = shape.sfm
-    if not np.isfinite(evidence) or evidence <= sfm.spin_evidence:
+    if sfm.mode == "never":
         return None
     sources = {camera_id: experiment.frames(camera_id) for camera_id in cameras}
     try:

@@ -156,7 +156,7 @@ def test_linear_band_matches_offset_contours(rig_cameras):
 
 
 def test_bad_settings_name_the_setting(rig_cameras):
-    with pytest.raises(InputError, match=r"shape\.max_frames"):
-        fragment_hull({}, rig_cameras, {}, ShapeConfig(max_frames=0))
+    with pytest.raises(InputError, match=r"max_frames'?: is 0 \(expected ≥ 1\)"):
+        ShapeConfig(max_frames=0)  # the section itself checks its bounds
     with pytest.raises(InputError, match=r"shape\.method"):
         fragment_hull({}, rig_cameras, {}, ShapeConfig(method="voxels"))  # type: ignore[arg-type]

@@ -1,0 +1,130 @@
+"""Is a fragment turning? Ask whether one rigid, non-turning body explains all its views.
+
+The hull of several instants of a track (the intersection of every instant's viewing cones,
+each placed at the track's position) holds a body that does not turn. Such a hull projects,
+in every view it was cut from, onto that view's whole silhouette: it lies in each cone, and
+the body lies in it. If the fragment turned between the instants, the cones of different
+orientations cut each other and the hull comes out smaller than some silhouette. The test
+needs nothing but the geometry the hull already has, and perspective (the viewpoint changing
+along the track) is part of it, so a fragment that only moves is never taken for turning.
+
+A view's shortfall is measured against what a contour error of one pixel band could explain:
+``perimeter × pixel_band_px / area`` of its silhouette.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from fragtrack.config import ShapeConfig
+from fragtrack.records import Camera
+from fragtrack.shape.hull import HullResult, fragment_hull
+from fragtrack.shape.silhouette import coverage_map
+
+_SUPERSAMPLE = 4
+
+
+def _area(contour: np.ndarray) -> float:
+    x, y = contour[:, 0], contour[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def _perimeter(contour: np.ndarray) -> float:
+    closed = np.vstack([contour, contour[:1]])
+    return float(np.sum(np.linalg.norm(np.diff(closed, axis=0), axis=1)))
+
+
+def rigid_margin(
+    hull: HullResult,
+    contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
+    positions_mm: Mapping[int, np.ndarray],
+    cameras: Mapping[str, Camera],
+    pixel_band_px: float,
+) -> float:
+    """How well one non-turning body explains the views a hull was cut from.
+
+    Parameters
+    ----------
+    hull : HullResult
+        A hull of several instants (:func:`fragtrack.shape.hull.fragment_hull`), ``ok``.
+    contours_by_frame : mapping of int to mapping of str to (N, 2) ndarray
+        The silhouettes it was cut from (pixels).
+    positions_mm : mapping of int to (3,) ndarray
+        The track's positions it was placed at (rig frame).
+    cameras : mapping of str to Camera
+    pixel_band_px : float
+        The contours' uncertainty (``shape.pixel_band_px``).
+
+    Returns
+    -------
+    float
+        The smallest, over the views, of ``projected area / silhouette area − 1`` plus that
+        view's pixel-band fraction: negative when some silhouette is not explained (the
+        fragment turned); ``inf`` for a hull of one instant (nothing to compare).
+    """
+    if not hull.ok or hull.mesh is None or len(hull.frames_used) < 2:
+        return float("inf")
+    margins = []
+    identity = np.eye(3)
+    for frame in hull.frames_used:
+        for camera_id, contour in contours_by_frame[frame].items():
+            contour = np.asarray(contour, dtype=np.float64)
+            area = _area(contour)
+            if area <= 0:
+                continue
+            coverage, _ = coverage_map(
+                cameras[camera_id],
+                hull.mesh,
+                identity,
+                np.asarray(positions_mm[frame], dtype=np.float64),
+                supersample=_SUPERSAMPLE,
+                max_edge_px=0.0,
+            )
+            band = _perimeter(contour) * pixel_band_px / area
+            margins.append(float(coverage.sum()) / area - 1.0 + band)
+    return float(min(margins)) if margins else float("inf")
+
+
+def area_screened(hull: HullResult) -> bool:
+    """Whether the hull's frame screening left out frames for their silhouette area while it
+    kept fewer than two: what a fast turn does (so do partial silhouettes), which leaves
+    :func:`rigid_margin` nothing to compare."""
+    screened = any("area_outlier" in flag for flag in hull.frame_flags.values())
+    return screened and len(hull.frames_used) < 2
+
+
+def instant_frames(
+    contours_by_frame: Mapping[int, Mapping[str, np.ndarray]], count: int
+) -> tuple[int, ...]:
+    """Up to ``count`` frames with two silhouettes, evenly spaced along the track."""
+    frames = sorted(f for f, views in contours_by_frame.items() if len(views) >= 2)
+    if len(frames) <= count:
+        return tuple(frames)
+    picks = np.unique(np.round(np.linspace(0, len(frames) - 1, count)).astype(int))
+    return tuple(frames[i] for i in picks)
+
+
+def smallest_instant_hull(
+    contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
+    cameras: Mapping[str, Camera],
+    positions_mm: Mapping[int, np.ndarray],
+    frames: tuple[int, ...],
+    config: ShapeConfig,
+) -> HullResult:
+    """The smallest of the one-instant hulls of ``frames``: each is an upper bound on the
+    volume whatever the fragment's rotation, so the smallest is the tightest valid one."""
+    best: HullResult | None = None
+    for frame in frames:
+        hull = fragment_hull(
+            {frame: contours_by_frame[frame]}, cameras, {frame: positions_mm[frame]}, config
+        )
+        if hull.ok and (best is None or hull.volume_bound_mm3 < best.volume_bound_mm3):
+            best = hull
+    if best is None:  # no instant makes a hull alone: the first one says why
+        frame = frames[0]
+        return fragment_hull(
+            {frame: contours_by_frame[frame]}, cameras, {frame: positions_mm[frame]}, config
+        )
+    return best
