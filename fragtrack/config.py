@@ -62,6 +62,8 @@ class SynthConfig(Checked):
         "noise_sigma": (0, 1),
         "background_frames": (1, None),
         "workers": (1, None),
+        "working_distance_mm": (50.0, 10_000.0),
+        "field_of_view_mm": (5.0, 5_000.0),
     }
 
     experiments: int = 1

@@ -29,6 +29,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--bit-depth", type=int, choices=(8, 12, 16), default=defaults.bit_depth)
     parser.add_argument(
+        "--working-distance-mm",
+        type=float,
+        default=defaults.working_distance_mm,
+        help="camera to working point (the lens follows the field of view)",
+    )
+    parser.add_argument(
+        "--field-of-view-mm",
+        type=float,
+        default=defaults.field_of_view_mm,
+        help="width seen at the working distance",
+    )
+    parser.add_argument(
         "--workers",
         type=int,
         default=defaults.workers,
@@ -49,6 +61,8 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
         cameras=args.cameras,
         seed=args.seed,
         bit_depth=args.bit_depth,
+        working_distance_mm=args.working_distance_mm,
+        field_of_view_mm=args.field_of_view_mm,
         workers=args.workers,
     )
 

@@ -21,6 +21,7 @@ understate the uncertainty.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -310,7 +311,10 @@ def flight_of_track(
     hull's or SfM's centre of mass where there is one) and the triangulated silhouette
     centroids (``x_raw_mm…``); the fit with the smaller launch-velocity uncertainty is kept
     (an SfM centre that jitters with its poses, a centroid whose wobble spans less than a
-    turn). A track with fewer than :data:`MIN_FRAMES` measured rows gets no fit.
+    turn). The two fits carry different biases of the same path, so their difference is
+    added to the kept fit's covariance as its systematic part (the residuals alone see
+    noise, not a bias that drifts smoothly along the track). A track with fewer than
+    :data:`MIN_FRAMES` measured rows gets no fit.
     """
     out = rows.copy()
     measured = out[out["status"] == "measured"]
@@ -325,6 +329,14 @@ def flight_of_track(
         out[FLIGHT_VELOCITY] = np.nan
         return out, None
     fit = min(fits, key=lambda f: float(np.trace(f.covariance[3:, 3:])))
+    if len(fits) == 2:
+        shift = np.concatenate(
+            [
+                fits[0].position_mm - fits[1].position_mm,
+                fits[0].velocity_mm_s - fits[1].velocity_mm_s,
+            ]
+        )
+        fit = dataclasses.replace(fit, covariance=fit.covariance + np.diag(shift**2))
     out[FLIGHT_VELOCITY] = fit.velocity(out["t_s"].to_numpy(np.float64))
     return out, fit
 
