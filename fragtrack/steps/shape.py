@@ -86,6 +86,7 @@ def reconstruct_one(
     )
     turning = margin < 0.0 or area_screened(hull)
     rotating = _rotating(experiment, inputs, cameras, shape, track_id) if turning else None
+    frames = instant_frames(inputs.contours_by_frame, 2 * shape.max_frames)
     if rotating is not None:
         row = rotating_row(
             rotating,
@@ -93,6 +94,9 @@ def reconstruct_one(
             inputs.speed_mm_s,
             experiment_id=experiment.experiment_id,
             track_id=track_id,
+            bound=smallest_instant_hull(
+                inputs.contours_by_frame, cameras, inputs.positions_mm, frames, shape
+            ),
         )
         mesh = rotating.mesh
     else:
@@ -103,7 +107,6 @@ def reconstruct_one(
                 if margin < 0.0
                 else "its silhouette areas disagree",
             )
-            frames = instant_frames(inputs.contours_by_frame, 2 * shape.max_frames)
             hull = smallest_instant_hull(
                 inputs.contours_by_frame, cameras, inputs.positions_mm, frames, shape
             )

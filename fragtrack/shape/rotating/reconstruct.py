@@ -37,6 +37,7 @@ from fragtrack.config import SfmConfig
 from fragtrack.errors import GeometryError, InputError
 from fragtrack.records import Camera
 from fragtrack.schema import TRACKS, conform
+from fragtrack.shape.hull import HullResult
 from fragtrack.shape.rotating.carving import carve, point_support
 from fragtrack.shape.rotating.sfm import SfmPoses, pinhole_crop, solve_poses
 from fragtrack.shape.volume import VolumeEstimate, fragment_properties
@@ -473,21 +474,27 @@ def rotating_row(
     *,
     experiment_id: str,
     track_id: int,
+    bound: HullResult | None = None,
 ) -> dict[str, object]:
     """The FRAGMENTS row of a fragment reconstructed by SfM.
 
-    The carved mesh is the bound; the estimate is the same volume (a many-view hull of a
-    convex fragment is its convex hull; a non-convex one's concavities stay filled, measured
-    in ``benchmarks/RESULTS.md``), its interval the pixel band's ∓ volume.
+    The estimate is the carved mesh's volume (a many-view hull of a convex fragment is its
+    convex hull; a non-convex one's concavities stay filled, measured in
+    ``benchmarks/RESULTS.md``), its interval the pixel band's ∓ volume. The bound is
+    ``bound``'s, a two-view hull of one instant, which holds whatever the SfM poses' errors;
+    without it, the carved mesh.
     """
     volume = float(result.mesh.volume)
     low, high = volume - result.band_mm3, volume + result.band_mm3
+    limits = (volume, low, high)
+    if bound is not None and bound.ok:
+        limits = (bound.volume_bound_mm3, bound.volume_band_lo_mm3, bound.volume_band_hi_mm3)
     estimate = VolumeEstimate(
         status="ok",
         reason="",
-        volume_bound_mm3=volume,
-        volume_bound_lo_mm3=low,
-        volume_bound_hi_mm3=high,
+        volume_bound_mm3=limits[0],
+        volume_bound_lo_mm3=limits[1],
+        volume_bound_hi_mm3=limits[2],
         volume_mm3=volume,
         volume_lo_mm3=low,
         volume_hi_mm3=high,

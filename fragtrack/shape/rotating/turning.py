@@ -16,14 +16,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+import manifold3d
 import numpy as np
+import trimesh
 
+from fragtrack.camera import pixels_to_normalized, rig_to_camera
 from fragtrack.config import ShapeConfig
 from fragtrack.records import Camera
 from fragtrack.shape.hull import HullResult, fragment_hull
-from fragtrack.shape.silhouette import coverage_map
-
-_SUPERSAMPLE = 4
 
 
 def _area(contour: np.ndarray) -> float:
@@ -34,6 +34,28 @@ def _area(contour: np.ndarray) -> float:
 def _perimeter(contour: np.ndarray) -> float:
     closed = np.vstack([contour, contour[:1]])
     return float(np.sum(np.linalg.norm(np.diff(closed, axis=0), axis=1)))
+
+
+def projected_area(mesh: trimesh.Trimesh, camera: Camera, position_mm: np.ndarray) -> float:
+    """Area of a closed mesh's silhouette (placed at ``position_mm``) in the camera's
+    undistorted normalized image plane.
+
+    The map ``(x, y, z) → (x/z, y/z, −1/z)`` of camera coordinates is projective: it keeps
+    the mesh closed and its faces planar, and takes the viewing rays to parallel lines, so the
+    perspective silhouette is the mapped solid's orthographic shadow (manifold3d's
+    ``project``).
+    """
+    camera_mm = rig_to_camera(camera, mesh.vertices + np.asarray(position_mm, np.float64))
+    depth = camera_mm[:, 2]
+    if np.any(depth <= 0):
+        return float("nan")
+    mapped = np.column_stack([camera_mm[:, 0] / depth, camera_mm[:, 1] / depth, -1.0 / depth])
+    solid = manifold3d.Manifold(
+        manifold3d.Mesh(
+            vert_properties=mapped.astype(np.float32), tri_verts=mesh.faces.astype(np.uint32)
+        )
+    )
+    return float(solid.project().area())
 
 
 def rigid_margin(
@@ -67,23 +89,17 @@ def rigid_margin(
     if not hull.ok or hull.mesh is None or len(hull.frames_used) < 2:
         return float("inf")
     margins = []
-    identity = np.eye(3)
     for frame in hull.frames_used:
         for camera_id, contour in contours_by_frame[frame].items():
             contour = np.asarray(contour, dtype=np.float64)
-            area = _area(contour)
-            if area <= 0:
+            area_px = _area(contour)
+            camera = cameras[camera_id]
+            area = _area(pixels_to_normalized(camera, contour))
+            shadow = projected_area(hull.mesh, camera, positions_mm[frame])
+            if area_px <= 0 or area <= 0 or not np.isfinite(shadow):
                 continue
-            coverage, _ = coverage_map(
-                cameras[camera_id],
-                hull.mesh,
-                identity,
-                np.asarray(positions_mm[frame], dtype=np.float64),
-                supersample=_SUPERSAMPLE,
-                max_edge_px=0.0,
-            )
-            band = _perimeter(contour) * pixel_band_px / area
-            margins.append(float(coverage.sum()) / area - 1.0 + band)
+            band = _perimeter(contour) * pixel_band_px / area_px
+            margins.append(shadow / area - 1.0 + band)
     return float(min(margins)) if margins else float("inf")
 
 
