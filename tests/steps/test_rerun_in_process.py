@@ -95,7 +95,10 @@ def test_failed_fragment_is_partial_and_a_rerun_makes_the_clean_results(
     manifest = read_manifest(store, EXPERIMENT)
     assert manifest.status == "partial"
     assert store.read_json(store.experiment(EXPERIMENT).manifest)["status"] == "partial"
-    assert "status: **partial**" in store.read_text(store.experiment(EXPERIMENT).report)
+    report = store.read_text(store.experiment(EXPERIMENT).report)
+    assert "status: **partial**" in report and f"fragment {broken} failed" in report
+    # what the stages worked around is in the manifest and the report, on either executor
+    assert manifest.problems and all(line in report for line in manifest.problems)
     before = _ended(store)
 
     shutil.rmtree(blocker)
@@ -131,7 +134,7 @@ def test_deleting_any_output_reruns_exactly_its_unit(
     kinds = {}  # one output of each kind: the key with its numbers taken out
     for key in sorted(producers):
         kinds.setdefault("".join(c for c in key if not c.isdigit()), key)
-    assert len(kinds) >= 12, sorted(kinds)
+    assert len(kinds) == 14, sorted(kinds)  # every kind of output a run writes
     for key in kinds.values():
         before = _ended(store)
         store.delete(key)
