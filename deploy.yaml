@@ -45,8 +45,8 @@ definitions:
       store_url: "{{ $FRAGTRACK_STORE }}"
       failed_only: true
   images:
-    cpu: &cpu_image "fragtrack/worker-cpu:0.1.0"
-    gpu: &gpu_image "fragtrack/worker-gpu:0.1.0"
+    cpu: &cpu_image "fragtrack/worker-cpu:0.2.0"
+    gpu: &gpu_image "fragtrack/worker-gpu:0.2.0"
   # Code inside the images lives in /opt/fragtrack (docker/*.Dockerfile).
   image_pull: &image_pull
     - prefect.deployments.steps.set_working_directory:

@@ -26,10 +26,16 @@ import pandas as pd
 
 from fragtrack.commands.evaluate import evaluate_archive
 from fragtrack.config import PipelineConfig, SynthConfig
+from fragtrack.io.archive import open_experiment
+from fragtrack.io.experiment_store import ExperimentStore
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from fragtrack.schema import FRAGMENTS
+from fragtrack.shape.hull import fragment_hull
+from fragtrack.shape.reconstruct import fragment_inputs
+from fragtrack.shape.rotating.turning import rigid_margin
 from fragtrack.steps.archive import run_archive_in_process
+from fragtrack.steps.track import tracking_cameras
 from fragtrack.synth.archive import synthesize_archive
 
 COLUMNS = (
@@ -39,6 +45,26 @@ COLUMNS = (
     "launch_velocity_error_pct",
     "launch_z_max",
 )
+
+
+def _margins(archive: Path, store: ArtifactStore, experiment_id: str) -> dict[int, float]:
+    """Per track, the turning test's margin (:func:`rigid_margin`) on its 5-instant hull."""
+    experiment = open_experiment(archive / experiment_id)
+    outputs = ExperimentStore(store, experiment_id)
+    tables = outputs.read_tracking()
+    cam_a, cam_b = tracking_cameras(experiment)
+    cameras = {cam_a.camera_id: cam_a, cam_b.camera_id: cam_b}
+    config = PipelineConfig().shape
+    margins = {}
+    for track_id in outputs.track_ids():
+        inputs = fragment_inputs(
+            track_id, tables.tracks, tables.detections, tables.points, tuple(cameras)
+        )
+        hull = fragment_hull(inputs.contours_by_frame, cameras, inputs.positions_mm, config)
+        margins[track_id] = rigid_margin(
+            hull, inputs.contours_by_frame, inputs.positions_mm, cameras, config.pixel_band_px
+        )
+    return margins
 
 
 def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
@@ -54,6 +80,7 @@ def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
         experiment = evaluation["experiments"].get(result.experiment_id, {})
         shapes = {int(row["track_id"]): row for row in experiment.get("shape_fragments", [])}
         fragments = store.read_table(f"{result.experiment_id}/fragments.parquet", FRAGMENTS)
+        margins = _margins(archive, store, result.experiment_id)
         shape_s = {
             e.fragment_id: e.duration_s
             for e in read_manifest(store, result.experiment_id).fragments("shape")
@@ -73,6 +100,7 @@ def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
                     "seed": synth.seed,
                     "track_id": track_id,
                     **{name: row.get(name, np.nan) for name in COLUMNS},
+                    "rigid_margin": margins.get(track_id, np.nan),
                     "method": mine["method"].iloc[0] if len(mine) else "",
                     "frames_used": int(mine["frames_used"].iloc[0]) if len(mine) else -1,
                     "volume_error_pct": 100.0 * (first["volume_mm3"] / true - 1.0)
@@ -143,7 +171,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{group.bound_holds.mean():.2f}; 90 % interval holds "
             f"{group.interval_holds.mean():.2f}; volume |error| median "
             f"{group.volume_error_pct.abs().median():.1f} %; shape stage median "
-            f"{group.shape_s.median():.1f} s per fragment"
+            f"{group.shape_s.median():.1f} s per fragment; turning test margin "
+            f"{group.rigid_margin.min():+.3f} to {group.rigid_margin.max():+.3f} "
+            f"({int((group.rigid_margin < 0).sum())} turning)"
         )
     print(f"\nload before {load:.2f}; {time.perf_counter() - started:.0f} s in all")
     return 0

@@ -1,6 +1,6 @@
 # fragtrack worker, CPU only: background subtraction, stereo, tracking, hulls, SfM.
 # Build from the repository root:
-#   docker build -f docker/worker-cpu.Dockerfile -t fragtrack/worker-cpu:0.1.0 .
+#   docker build -f docker/worker-cpu.Dockerfile -t fragtrack/worker-cpu:0.2.0 .
 # Base pinned to an exact release (pin its digest too where your registry policy wants it).
 FROM python:3.11.7-slim-bookworm
 

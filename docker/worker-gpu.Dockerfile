@@ -2,7 +2,7 @@
 # The CUDA 13.0 runtime comes with the torch wheels (nvidia-* packages); the host needs an
 # NVIDIA driver for CUDA 13 and the NVIDIA container toolkit (docker run --gpus all).
 # Build from the repository root:
-#   docker build -f docker/worker-gpu.Dockerfile -t fragtrack/worker-gpu:0.1.0 .
+#   docker build -f docker/worker-gpu.Dockerfile -t fragtrack/worker-gpu:0.2.0 .
 # Base pinned to an exact release (pin its digest too where your registry policy wants it).
 FROM python:3.11.7-slim-bookworm
 

@@ -107,5 +107,5 @@ def test_chunk_segmentation_processes_resolve_from_the_runner() -> None:
     assert segment_processes(OrchestrationConfig()) == max(os.cpu_count() or 1, 1)
     assert segment_processes(OrchestrationConfig(task_runner="dask")) == 1
     assert segment_processes(OrchestrationConfig(segment_processes=3)) == 3
-    with pytest.raises(InputError, match=r"orchestration.segment_processes.*is -1"):
+    with pytest.raises(InputError, match=r"segment_processes.*is -1"):
         segment_processes(OrchestrationConfig(segment_processes=-1))

@@ -63,6 +63,6 @@ def test_unreadable_parquet(tmp_path):
 def test_a_file_of_an_older_table_version_is_refused_by_name(tmp_path):
     old_tracks = dataclasses.replace(TRACKS, version=TRACKS.version - 1)
     path = write_table(tmp_path / "tracks.parquet", empty(TRACKS), old_tracks)
-    with pytest.raises(SchemaError, match="schema version 1") as info:
+    with pytest.raises(SchemaError, match=f"schema version {TRACKS.version - 1}") as info:
         read_table(path, TRACKS)
     assert "tracks.parquet" in str(info.value) and "schema_version" in str(info.value)
