@@ -2,7 +2,7 @@
 summary; the same for a fresh run and a rerun, in this process or on Prefect.
 
 :func:`run_archive` takes the function that runs one experiment (in this process:
-:func:`run_in_process`; on Prefect: a child flow run) and runs the jobs that are not fresh,
+:func:`in_process_runner`; on Prefect: a child flow run) and runs the jobs that are not fresh,
 at most ``max_concurrent`` at once. A failed experiment is a row, never an exception.
 """
 

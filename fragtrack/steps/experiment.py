@@ -299,9 +299,13 @@ def _first_error(manifest: Manifest) -> str:
 
 
 def recorded_settings(store: ArtifactStore, experiment_id: str) -> dict[str, Any] | None:
-    """The full settings the experiment's last run recorded (None when it recorded none)."""
+    """The settings the experiment's last run recorded (None when it recorded none); sections
+    that runs no longer take (``synth``, recorded before version 0.2) are left out."""
     entry = read_entry(store, experiment_id, RUN_STAGE)
-    return dict(entry.config) if entry is not None and entry.config else None
+    if entry is None or not entry.config:
+        return None
+    sections = {f.name for f in dataclasses.fields(PipelineConfig)}
+    return {name: value for name, value in entry.config.items() if name in sections}
 
 
 def absolute_folder(folder: str | Path) -> str:

@@ -2,8 +2,8 @@
 
 The chain of the paper's section 4.2, for one track:
 
-1. **Is it turning?** (:func:`spin_evidence`) A fragment that does not rotate keeps its
-   silhouette area, scaled by depth², within a few % along its track; a turning one does not.
+1. **Is it turning?** Decided before (:mod:`.turning`); here, the camera that sees the most
+   turning out of its image plane (:func:`area_spreads`) is tried first.
 2. **Views**: ``views`` frames evenly spaced over the track in the camera with the most whole
    silhouettes, each an undistorted pinhole crop (:func:`.sfm.pinhole_crop`).
 3. **Poses** by SfM (:func:`.sfm.solve_poses`), in SfM's model frame and units.
@@ -139,17 +139,6 @@ def area_spreads(
             p10, p50, p90 = np.percentile(areas, [10, 50, 90])
             spreads[camera_id] = float((p90 - p10) / p50)
     return spreads
-
-
-def spin_evidence(
-    contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
-    positions_mm: Mapping[int, np.ndarray],
-    cameras: Mapping[str, Camera],
-) -> float:
-    """The largest of :func:`area_spreads` (NaN when no camera has five frames)."""
-    spreads = [v for v in area_spreads(contours_by_frame, positions_mm, cameras).values()]
-    finite = [v for v in spreads if np.isfinite(v)]
-    return float(max(finite)) if finite else float("nan")
 
 
 def scale_from_track(poses: SfmPoses, track_cam_mm: np.ndarray) -> tuple[float, np.ndarray, float]:
