@@ -204,7 +204,8 @@ def _print_table(result: dict[str, Any]) -> None:
     ]
     header = (
         f"{'experiment':<12} {'prec':>6} {'recall':>6} {'MOTA':>6} {'IDF1':>6} {'IDsw':>4} "
-        f"{'RMSE mm':>8} {'jitter mm':>9} {'offset %':>8} {'v err %':>7} {'g err %':>7}"
+        f"{'RMSE mm':>8} {'jitter mm':>9} {'offset %':>8} {'v err %':>7} {'g err %':>7} "
+        f"{'flight v %':>10} {'launch ±2σ':>10}"
     )
     print(header)
 
@@ -217,7 +218,9 @@ def _print_table(result: dict[str, Any]) -> None:
             f"{name:<12} {f(d['precision']):>6} {f(d['recall']):>6} {f(t['mota']):>6} "
             f"{f(t['idf1']):>6} {t['id_switches']:>4} {f(t['position_rmse_mm']):>8} "
             f"{f(t['position_jitter_mm'], 4):>9} {f(t['centroid_offset_pct'], 2):>8} "
-            f"{f(t['velocity_error_pct'], 2):>7} {f(t['gravity_error_pct'], 2):>7}"
+            f"{f(t['velocity_error_pct'], 2):>7} {f(t['gravity_error_pct'], 2):>7} "
+            f"{f(t.get('flight_velocity_error_pct'), 3):>10} "
+            f"{f(t.get('launch_within_2_sigma'), 2):>10}"
         )
     shape = result["overall"].get("shape")
     if shape:
