@@ -62,7 +62,10 @@ ENDPOINT_ENV = "FRAGTRACK_S3_ENDPOINT"
 OBJECT_STORE_PROTOCOLS = frozenset({"s3", "s3a", "gs", "gcs", "az", "abfs", "adl", "memory"})
 TABLE_NAMES = ("detections", "matches", "points", "tracks", "fragments")
 
-_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
+_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+MAX_ID_LENGTH = 100
+"""Longest experiment or camera id: a store folder name (file systems allow 255 bytes, and
+keys add their own names below it)."""
 _LOCAL_DIGESTS: dict[tuple[str, int, int, int], str] = {}
 
 
@@ -94,12 +97,23 @@ def check_key(key: str) -> str:
 
 def check_experiment_id(experiment_id: str) -> str:
     """Return ``experiment_id`` if it can name a folder of the store, else raise StoreError."""
-    if not isinstance(experiment_id, str) or not _ID.match(experiment_id):
+    if not _valid_id(experiment_id):
         raise StoreError(
             f"experiment id {experiment_id!r} cannot name a store folder; expected letters, "
-            "digits, '.', '_' or '-', starting with a letter or digit"
+            f"digits, '.', '_' or '-', starting with a letter or digit, at most "
+            f"{MAX_ID_LENGTH} characters"
         )
     return experiment_id
+
+
+def _valid_id(value: object) -> bool:
+    """An id that names one store folder: the whole of it matches, within the length limit
+    (a trailing newline or a 300-character name are refused)."""
+    return (
+        isinstance(value, str)
+        and len(value) <= MAX_ID_LENGTH
+        and _ID.fullmatch(value) is not None
+    )
 
 
 def sha256_hex(data: bytes) -> str:
@@ -157,7 +171,7 @@ class ExperimentKeys:
 
     def segmentation(self, camera_id: str) -> str:
         """The prefix of camera ``camera_id``'s segmentation artifacts (background, chunks)."""
-        if not isinstance(camera_id, str) or not _ID.match(camera_id):
+        if not _valid_id(camera_id):
             raise StoreError(
                 f"camera id {camera_id!r} cannot name a store folder "
                 "(letters, digits, '.', '_' and '-', not starting with '.', '_' or '-')"

@@ -156,3 +156,36 @@ def test_bad_paths_are_refused_and_nothing_is_created(tmp_path: Path, capsys) ->
     (tmp_path / "empty-archive").mkdir()
     code = cli.main(["run", str(tmp_path / "empty-archive"), "--store", str(tmp_path / "s")])
     assert code == 2 and "holds no experiment" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bad_id", ["x" * 300, "exp-nl\n"])
+def test_an_id_that_cannot_name_a_folder_fails_its_experiment_alone(
+    archive: Path, tmp_path: Path, capsys, bad_id: str
+) -> None:
+    """A 300-character id (``File name too long``) or one ending in a newline: refused with
+    the reason, recorded under the folder's name; the other experiment completes."""
+    import json
+
+    from fragtrack.errors import StoreError
+    from fragtrack.io.store import check_experiment_id
+
+    with pytest.raises(StoreError, match="at most 100 characters"):
+        check_experiment_id(bad_id)
+    root = tmp_path / "archive"
+    shutil.copytree(archive / EXPERIMENT, root / EXPERIMENT)
+    bad = root / "bad-one"
+    shutil.copytree(archive / EXPERIMENT, bad)
+    spec = (bad / "experiment.yaml").read_text()
+    (bad / "experiment.yaml").write_text(
+        spec.replace(f"id: {EXPERIMENT}", f"id: {json.dumps(bad_id)}")
+    )
+    store = tmp_path / "store"
+    code = cli.main(["run", str(root), "--store", str(store), "--in-process", "--quiet"])
+    out = capsys.readouterr().out
+    assert code == EXIT_FAILED, out
+    assert f"{EXPERIMENT}: completed" in out
+    assert "bad-one: failed" in out and "field 'id'" in out
+    assert sorted(p.name for p in store.iterdir() if not p.name.startswith(".")) == [
+        "bad-one",
+        EXPERIMENT,
+    ]
