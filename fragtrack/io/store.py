@@ -110,9 +110,7 @@ def _valid_id(value: object) -> bool:
     """An id that names one store folder: the whole of it matches, within the length limit
     (a trailing newline or a 300-character name are refused)."""
     return (
-        isinstance(value, str)
-        and len(value) <= MAX_ID_LENGTH
-        and _ID.fullmatch(value) is not None
+        isinstance(value, str) and len(value) <= MAX_ID_LENGTH and _ID.fullmatch(value) is not None
     )
 
 
