@@ -18,7 +18,6 @@ from tqdm import tqdm
 
 from fragtrack.config import SynthConfig
 from fragtrack.io.archive import discover_experiments
-from fragtrack.synth.archive import synthesize_archive
 
 NAME = "demo"
 HELP = "synthesize a small archive (3 experiments) and run every stage on it"
@@ -39,6 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fragtrack.cli import main  # the demo runs the same commands a user would
+    from fragtrack.synth.archive import synthesize_archive  # heavy: only when it runs
 
     out: Path = args.out
     archive = out / "archive"

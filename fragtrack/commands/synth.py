@@ -5,15 +5,15 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+import typing
 from pathlib import Path
 
 from tqdm import tqdm
 
-from fragtrack.config import SynthConfig
-from fragtrack.synth.archive import synthesize_archive
-from fragtrack.synth.motion import SCENARIOS
+from fragtrack.config import Scenario, SynthConfig
 
 NAME = "synth"
+SCENARIOS = typing.get_args(Scenario)
 HELP = "write synthetic experiments (frames, calibration, targets and ground truth) to OUT"
 
 
@@ -68,6 +68,8 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    from fragtrack.synth.archive import synthesize_archive  # heavy: only when it runs
+
     config = config_from_args(args)
     total = config.experiments * config.cameras * config.frames
     with tqdm(total=total, unit="frame", file=sys.stderr, disable=args.quiet, desc="synth") as bar:
