@@ -589,13 +589,21 @@ def open_experiment(
 def discover_experiments(archive_path: str | os.PathLike[str]) -> list[Path]:
     """Every folder at or below ``archive_path`` that holds an ``experiment.yaml``, sorted.
 
-    Hidden folders (``.name``) are not searched.
+    Hidden folders (``.name``) are not searched. Symbolic links to folders are followed (an
+    archive assembled from links to experiments elsewhere), each real folder once, so a link
+    loop ends.
     """
     root = Path(archive_path)
     if not root.is_dir():
         raise ArchiveError("archive folder not found", path=root)
     found = []
-    for current, folders, files in os.walk(root):
+    seen: set[str] = set()
+    for current, folders, files in os.walk(root, followlinks=True):
+        real = os.path.realpath(current)
+        if real in seen:
+            folders[:] = []
+            continue
+        seen.add(real)
         folders[:] = sorted(name for name in folders if not name.startswith("."))
         if EXPERIMENT_FILE in files:
             found.append(Path(current))

@@ -120,6 +120,23 @@ def _check_keys(
     return mapping
 
 
+FPS_RANGE = (1.0, 5.0e7)
+"""Frame rates a camera records at (the fastest high-speed cameras reach ~10–25 Mfps)."""
+DENSITY_RANGE_G_CM3 = (0.05, 25.0)
+"""Densities of solid materials (foams ~0.05 g/cm³, osmium 22.6 g/cm³)."""
+
+
+def check_in_range(
+    value: Any, path: Path, key: str, bounds: tuple[float, float], unit: str
+) -> float:
+    """A positive number within ``bounds`` (physically possible), else an ArchiveError."""
+    number = check_positive_number(value, path, key)
+    low, high = bounds
+    if not low <= number <= high:
+        raise _fail(path, key, f"is {number:g} {unit}", f"{low:g} to {high:g} {unit}")
+    return number
+
+
 def check_positive_number(value: Any, path: Path, key: str) -> float:
     """``value`` as a float; an :class:`ArchiveError` naming ``key`` unless finite and > 0."""
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -224,10 +241,17 @@ def check_experiment_mapping(data: Any, path: str | os.PathLike[str]) -> dict[st
     if version != EXPERIMENT_SCHEMA_VERSION or isinstance(version, bool):
         raise _fail(path, "schema_version", f"is {version!r}", str(EXPERIMENT_SCHEMA_VERSION))
     check_string(data["id"], path, "id")
-    check_positive_number(data["fps"], path, "fps")
-    check_positive_number(data["density_g_cm3"], path, "density_g_cm3")
+    fps = check_in_range(data["fps"], path, "fps", FPS_RANGE, "frames/s")
+    check_in_range(data["density_g_cm3"], path, "density_g_cm3", DENSITY_RANGE_G_CM3, "g/cm³")
     if "exposure_s" in data:
-        check_positive_number(data["exposure_s"], path, "exposure_s")
+        exposure = check_positive_number(data["exposure_s"], path, "exposure_s")
+        if exposure > 1.0 / fps * (1.0 + 1e-9):
+            raise _fail(
+                path,
+                "exposure_s",
+                f"is {exposure:g} s, longer than a frame at {fps:g} frames/s",
+                f"≤ {1.0 / fps:g} s",
+            )
     if "gravity_rig_mm_s2" in data:
         check_gravity(data["gravity_rig_mm_s2"], path)
     if "notes" in data and not isinstance(data["notes"], str):

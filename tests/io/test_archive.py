@@ -278,6 +278,14 @@ YAML_ERRORS = {
     ),
     "schema version": (lambda d: d.update(schema_version=2), "schema_version", "expected 1"),
     "notes not text": (lambda d: d.update(notes=["a"]), "notes", "a string"),
+    "fps absurd": (lambda d: d.update(fps=1e12), "fps", "1 to 5e+07 frames/s"),
+    "fps too low": (lambda d: d.update(fps=0.001), "fps", "1 to 5e+07 frames/s"),
+    "density absurd": (lambda d: d.update(density_g_cm3=1e308), "density_g_cm3", "0.05 to 25"),
+    "exposure longer than a frame": (
+        lambda d: d.update(fps=10000.0, exposure_s=0.001),
+        "exposure_s",
+        "longer than a frame",
+    ),
     "gravity in m/s2": (
         lambda d: d.update(gravity_rig_mm_s2=[0, 9.81, 0]),
         "gravity_rig_mm_s2",
@@ -577,3 +585,16 @@ def test_gravity_default_and_explicit(experiment_folder: Path) -> None:
     data["gravity_rig_mm_s2"] = [9810.0, 0.0, 0.0]
     (experiment_folder / "experiment.yaml").write_text(yaml.safe_dump(data))
     assert open_experiment(experiment_folder).gravity_rig_mm_s2 == (9810.0, 0.0, 0.0)
+
+
+def test_linked_experiments_are_found_once_and_link_loops_end(
+    experiment_folder: Path, tmp_path: Path
+) -> None:
+    from fragtrack.io.archive import discover_experiments
+
+    archive = tmp_path / "linked-archive"
+    archive.mkdir()
+    (archive / "exp-link").symlink_to(experiment_folder, target_is_directory=True)
+    (archive / "loop").mkdir()
+    (archive / "loop" / "back").symlink_to(archive, target_is_directory=True)
+    assert discover_experiments(archive) == [archive / "exp-link"]
