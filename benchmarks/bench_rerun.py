@@ -1,6 +1,7 @@
 """What a finished archive and a rerun cost: the whole ``fragtrack run`` command (Prefect,
 ephemeral server) on a fresh store, again on the finished store, and after one mesh was
-deleted (only that fragment's shape and the export run again).
+deleted (only that fragment's shape and the export run again); and the command line's own
+start-up (``fragtrack --help``), the floor of any of them.
 
 Usage::
 
@@ -56,6 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         meshes[0].unlink()
         one_mesh = _command("run", str(archive), "--store", str(store), "--quiet")
         restored = meshes[0].is_file()
+        start_up = _command("--help")
     print(
         f"archive: {args.experiments} experiments × {args.fragments} fragments, "
         f"{args.frames} frames, {args.size}² (seed {args.seed}); load before: {load:.2f}"
@@ -63,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"first run (Prefect, ephemeral):  {first:6.1f} s")
     print(f"finished archive, whole command: {finished:6.1f} s ({100 * finished / first:.1f} %)")
     print(f"one mesh deleted, run again:     {one_mesh:6.1f} s (mesh made again: {restored})")
+    print(f"`fragtrack --help` (start-up):   {start_up:6.1f} s")
     return 0
 
 

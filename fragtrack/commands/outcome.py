@@ -59,6 +59,7 @@ def run_here(
     *,
     archive: str | None,
     quiet: bool,
+    fresh: dict[str, ExperimentResult] | None = None,
 ) -> dict[str, Any]:
     """Run the jobs in this process with a bar over the experiments; the summary."""
     with tqdm(
@@ -70,5 +71,6 @@ def run_here(
             settings,
             in_process_runner(store, quiet=quiet),
             on_result=lambda _: bar.update(1),
+            fresh=fresh,
         )
     return summary(archive, store.url, [*results, *refused])

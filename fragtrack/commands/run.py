@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         outcome = summary(str(args.archive), store.url, list(fresh.values()))
     elif args.in_process:
         outcome = run_here(
-            jobs, refused, store, settings, archive=str(args.archive), quiet=args.quiet
+            jobs, refused, store, settings, archive=str(args.archive), quiet=args.quiet, fresh=fresh
         )
     else:
         outcome = _on_prefect(args, settings, len(jobs) + len(refused))

@@ -16,7 +16,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from fragtrack.errors import StoreError
 from fragtrack.io.store import ArtifactStore, ExperimentKeys
 from fragtrack.schema import DETECTIONS, FRAGMENTS, MATCHES, POINTS, TRACKS, empty
 from fragtrack.segmentation.background import BackgroundModel
@@ -71,9 +70,6 @@ class ExperimentStore:
         """The experiment's description as validated (``experiment.json``)."""
         key = self.keys.summary
         return {key: self.store.write_json(key, dict(description))}
-
-    def read_summary(self) -> dict[str, Any]:
-        return self.store.read_json(self.keys.summary)
 
     # -- segmentation ----------------------------------------------------------------------
 
@@ -198,10 +194,6 @@ class ExperimentStore:
         key = self.keys.mesh(int(track_id))
         return {key: self.store.write_bytes(key, glb)}
 
-    def mesh_key(self, track_id: int) -> str:
-        """Where fragment ``track_id``'s mesh is (for the fragments table's ``mesh_file``)."""
-        return self.keys.mesh(int(track_id))
-
     def write_centred_track(self, track_id: int, rows: pd.DataFrame) -> Outputs:
         """One fragment's track rows re-centred on its hull or SfM centre of mass."""
         key = self._centred_key(track_id)
@@ -212,8 +204,8 @@ class ExperimentStore:
         return self.store.read_table(key, TRACKS) if self.store.exists(key) else None
 
     def delete_fragment_outputs(self, track_id: int, *, keep: Iterable[str] = ()) -> None:
-        """Remove a fragment's mesh, centred track and row that are not in ``keep`` (left
-        by an earlier run whose results this run does not reproduce)."""
+        """Remove a fragment's mesh and track rows that are not in ``keep`` (left by an
+        earlier run whose results this run does not reproduce)."""
         kept = set(keep)
         for key in (self.keys.mesh(int(track_id)), self._centred_key(track_id)):
             if key not in kept:
@@ -240,9 +232,3 @@ class ExperimentStore:
     def write_report(self, markdown: str) -> Outputs:
         key = self.keys.report
         return {key: self.store.write_text(key, markdown)}
-
-    def delete(self, key: str) -> None:
-        """Remove one of this experiment's artifacts (a stale output)."""
-        if not key.startswith(f"{self.experiment_id}/"):
-            raise StoreError(f"key {key!r} is not an artifact of {self.experiment_id!r}")
-        self.store.delete(key)

@@ -154,14 +154,17 @@ def run_archive(
     *,
     max_concurrent: int = 1,
     on_result: Callable[[ExperimentResult], None] | None = None,
+    fresh: dict[str, ExperimentResult] | None = None,
 ) -> list[ExperimentResult]:
     """Run the jobs that are not fresh, at most ``max_concurrent`` at once; results in the
-    order of ``jobs``. ``on_result`` hears each as it ends (a progress bar)."""
+    order of ``jobs``. ``on_result`` hears each as it ends (a progress bar); ``fresh``:
+    :func:`fresh_results` of these jobs when the caller has them already."""
     if max_concurrent < 1:
         raise ArchiveError(
             f"is {max_concurrent}", field="max_concurrent", expected="at least 1 experiment"
         )
-    fresh = fresh_results(jobs, store, settings)
+    if fresh is None:
+        fresh = fresh_results(jobs, store, settings)
     results: dict[int, ExperimentResult] = {}
 
     def done(index: int, result: ExperimentResult) -> None:

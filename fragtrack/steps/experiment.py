@@ -41,7 +41,7 @@ from fragtrack.io.manifest import (
 )
 from fragtrack.io.store import ArtifactStore
 from fragtrack.steps.declared import Step, WorkUnit
-from fragtrack.steps.execute import Executor, Outcome, error_text
+from fragtrack.steps.execute import Executor, Outcome
 from fragtrack.steps.export import EXPORT
 from fragtrack.steps.opened import open_for_step
 from fragtrack.steps.segment import BACKGROUND, SEGMENT, background_units, chunk_units
@@ -320,7 +320,6 @@ __all__ = [
     "ExperimentResult",
     "StepFailedError",
     "cached_result",
-    "error_text",
     "recorded_result",
     "recorded_settings",
     "run_experiment",

@@ -7,7 +7,7 @@ import pandas as pd
 
 from fragtrack.config import ShapeConfig
 from fragtrack.io.experiment_store import ExperimentStore, Outputs
-from fragtrack.io.manifest import read_manifest
+from fragtrack.io.manifest import Manifest, read_manifest
 from fragtrack.report.experiment import experiment_report
 from fragtrack.schema import FRAGMENTS, from_records
 from fragtrack.shape.reconstruct import failed_row
@@ -37,10 +37,10 @@ def merge_centred_tracks(outputs: ExperimentStore, fragments: pd.DataFrame) -> p
     return tracks
 
 
-def _durations(outputs: ExperimentStore) -> dict[str, float]:
+def _durations(manifest: Manifest) -> dict[str, float]:
     """Seconds per step of the manifest (a camera's or chunk's stage summed into its step)."""
     durations: dict[str, float] = {}
-    for entry in read_manifest(outputs.store, outputs.experiment_id).entries:
+    for entry in manifest.entries:
         if entry.stage in ("run", "export") or entry.duration_s is None:
             continue
         step = entry.stage.split("-", 1)[0]
@@ -78,7 +78,7 @@ def export_action(
         experiment,
         fragments,
         problems,
-        _durations(outputs),
+        _durations(manifest),
         status="partial" if failures else "completed",
     )
     written.update(outputs.write_report(report))

@@ -4,19 +4,19 @@ is unpickled from the store: a planted Prefect result record is never loaded."""
 
 from __future__ import annotations
 
-import dataclasses
 import pickle
 from pathlib import Path
 
 import pytest
 
 from flows.experiment import experiment_flow
-from fragtrack.config import PipelineConfig, SynthConfig
+from fragtrack.config import PipelineConfig
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from fragtrack.steps.archive import run_archive_in_process
 from fragtrack.synth.archive import synthesize_archive
 from tests.flows.prefect_api import task_states
+from tests.synth_small import small_synth
 
 pytestmark = pytest.mark.xdist_group("prefect")
 
@@ -36,17 +36,7 @@ def _entries(store: ArtifactStore) -> dict:
 
 
 def test_in_process_then_prefect_and_back_recomputes_nothing(prefect_server, tmp_path):
-    synth = dataclasses.replace(
-        SynthConfig(),
-        experiments=1,
-        fragments=2,
-        frames=24,
-        size_px=256,
-        seed=7,
-        board_views=1,
-        sphere_views=1,
-        background_frames=3,
-    )
+    synth = small_synth(fragments=2, frames=24, size_px=256, seed=7)
     (folder,) = synthesize_archive(tmp_path / "archive", synth)
     store = ArtifactStore(tmp_path / "store")
     (result,) = run_archive_in_process(tmp_path / "archive", store, PipelineConfig())

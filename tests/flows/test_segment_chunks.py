@@ -4,7 +4,6 @@ only, and the tables equal the in-process path's."""
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import shutil
 from pathlib import Path
@@ -14,12 +13,13 @@ import pytest
 from prefect.artifacts import Artifact
 
 from flows.experiment import experiment_flow
-from fragtrack.config import PipelineConfig, SynthConfig
+from fragtrack.config import PipelineConfig
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from fragtrack.steps.archive import archive_jobs, in_process_runner, run_archive
 from fragtrack.synth.archive import synthesize_archive
 from tests.flows.prefect_api import task_states
+from tests.synth_small import small_synth
 
 pytestmark = pytest.mark.xdist_group("prefect")
 
@@ -38,17 +38,7 @@ def _tables(store: ArtifactStore, experiment_id: str) -> dict[str, pd.DataFrame]
 def test_chunks_fail_alone_rerun_recomputes_them_tables_equal_in_process(
     prefect_server, tmp_path: Path
 ) -> None:
-    synth = dataclasses.replace(
-        SynthConfig(),
-        experiments=1,
-        fragments=2,
-        frames=FRAMES,
-        size_px=256,
-        seed=5,
-        board_views=1,
-        sphere_views=1,
-        background_frames=3,
-    )
+    synth = small_synth(fragments=2, frames=FRAMES, size_px=256, seed=5)
     (folder,) = synthesize_archive(tmp_path / "archive", synth)
     store_url = str(tmp_path / "store")
     # A crash in one chunk: a folder stands where cam1's second chunk must be stored, so its

@@ -5,7 +5,6 @@ output makes the next run redo exactly the unit that wrote it."""
 
 from __future__ import annotations
 
-import dataclasses
 import shutil
 from pathlib import Path
 
@@ -14,29 +13,20 @@ import pytest
 
 from fragtrack import cli
 from fragtrack.commands.outcome import EXIT_FAILED, EXIT_OK, EXIT_PARTIAL
-from fragtrack.config import PipelineConfig, SynthConfig
+from fragtrack.config import PipelineConfig
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from fragtrack.schema import FRAGMENTS, TRACKS
 from fragtrack.steps.archive import run_archive_in_process
 from fragtrack.synth.archive import synthesize_archive
+from tests.synth_small import small_synth
 
 EXPERIMENT = "exp-000"
 
 
 @pytest.fixture(scope="module")
 def archive(tmp_path_factory) -> Path:
-    synth = dataclasses.replace(
-        SynthConfig(),
-        experiments=1,
-        fragments=3,
-        frames=30,
-        size_px=320,
-        seed=5,
-        board_views=1,
-        sphere_views=1,
-        background_frames=3,
-    )
+    synth = small_synth(fragments=3, frames=30, size_px=320, seed=5)
     root = tmp_path_factory.mktemp("rerun") / "archive"
     synthesize_archive(root, synth)
     return root
