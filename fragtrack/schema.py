@@ -319,6 +319,13 @@ FRAGMENTS = TableSchema(
         ("mass_g", "float64", "density × volume_mm3"),
         ("mass_lo_g", "float64", "density × volume_lo_mm3"),
         ("mass_hi_g", "float64", "density × volume_hi_mm3"),
+        (
+            "volume_sigma_mm3",
+            "float64",
+            "standard uncertainty of volume_mm3: the 90 % interval's width / (2 × 1.645) "
+            "(fragtrack.shape.uncertainty)",
+        ),
+        ("mass_sigma_g", "float64", "standard uncertainty of mass_g (density exact)"),
         ("surface_area_mm2", "float64", "surface area of the hull mesh"),
         ("length_mm", "float64", "hull extents along its principal axes of inertia, longest"),
         ("width_mm", "float64", ""),
@@ -342,6 +349,13 @@ FRAGMENTS = TableSchema(
         ("vz_launch_sigma_mm_s", "float64", ""),
         ("speed_launch_mm_s", "float64", "|v| at launch_t_s"),
         ("speed_launch_sigma_mm_s", "float64", "standard uncertainty of speed_launch_mm_s"),
+        ("kinetic_energy_launch_j", "float64", "½ mass_g speed_launch_mm_s² in J"),
+        (
+            "kinetic_energy_launch_sigma_j",
+            "float64",
+            "standard uncertainty of kinetic_energy_launch_j, from mass_sigma_g and "
+            "speed_launch_sigma_mm_s (first order)",
+        ),
         (
             "wobble_rad_s",
             "float64",
@@ -351,7 +365,7 @@ FRAGMENTS = TableSchema(
         ("mesh_file", "string", "meshes/<track_id>.glb (metres); empty without hull"),
         ("spin_rad_s", "float64", "rotation rate from the SfM poses (sfm only; NaN otherwise)"),
     ),
-    version=3,  # 2: spin_rad_s came in, with the sfm method; 3: the free-flight launch
+    version=4,  # 2: spin_rad_s, the sfm method; 3: the free-flight launch; 4: uncertainties
 )
 
 ALL_SCHEMAS: dict[str, TableSchema] = {

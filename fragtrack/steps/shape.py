@@ -45,6 +45,7 @@ from fragtrack.shape.rotating.turning import (
     rigid_margin,
     smallest_instant_hull,
 )
+from fragtrack.shape.uncertainty import uncertainty_columns
 from fragtrack.steps.declared import Step, StepContext
 from fragtrack.steps.track import tracking_cameras
 from fragtrack.tracking.centre import registered_centres
@@ -166,6 +167,7 @@ def reconstruct_one(
     written.update(outputs.write_centred_track(track_id, rows))
     _update_motion(row, rows)
     row.update(launch_columns(flight))
+    row.update(uncertainty_columns(row))
     return row, written
 
 
