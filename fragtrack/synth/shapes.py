@@ -14,6 +14,7 @@ polyhedron), after rescaling it to the drawn target volume.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +23,8 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 
 from fragtrack.errors import GeometryError, InputError
 
-SHAPE_KINDS = ("voronoi_cell", "rock", "box")
+SHAPE_KINDS = ("voronoi_cell", "rock", "box", "lumpy", "flake", "shard", "concave")
+"""Every kind :func:`random_shape` draws; the last four are in :mod:`fragtrack.synth.families`."""
 RANDOM_KINDS = ("voronoi_cell", "rock")
 """What :func:`random_shape` draws from when no kind is given (experiments' fragments)."""
 _MIN_CONCAVITY = 0.03
@@ -60,7 +62,7 @@ class Shape:
         return float((6.0 * self.volume_mm3 / np.pi) ** (1.0 / 3.0))
 
 
-def _finish(kind: str, mesh: trimesh.Trimesh, volume_mm3: float, smooth: bool) -> Shape:
+def finish_shape(kind: str, mesh: trimesh.Trimesh, volume_mm3: float, smooth: bool) -> Shape:
     if not mesh.is_watertight or not mesh.is_winding_consistent:
         raise GeometryError(f"the {kind} mesh is not closed and consistently wound")
     if mesh.volume < 0:
@@ -79,7 +81,7 @@ def _finish(kind: str, mesh: trimesh.Trimesh, volume_mm3: float, smooth: bool) -
     )
 
 
-def _check_volume(volume_mm3: float) -> None:
+def check_volume(volume_mm3: float) -> None:
     if not np.isfinite(volume_mm3) or volume_mm3 <= 0:
         raise InputError(f"is {volume_mm3}", field="volume_mm3", expected="a positive volume")
 
@@ -95,6 +97,32 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def cell_mesh(rng: np.random.Generator, draw_extent: Callable[[], np.ndarray]) -> trimesh.Trimesh:
+    """The convex Voronoi cell of the central seed among jittered seeds on a 5×5×5 grid that
+    fills a block of ``draw_extent()`` (3,) sides (drawn after the jitter), clipped to the
+    block; not yet turned or scaled."""
+    n = 5
+    grid = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    seeds = (grid + 0.5 + rng.uniform(-0.45, 0.45, size=grid.shape)) / n
+    extent = np.asarray(draw_extent(), dtype=np.float64)
+    seeds = seeds * extent
+    centre_index = int(np.argmin(np.linalg.norm(seeds - extent / 2.0, axis=1)))
+    seed = seeds[centre_index]
+    others = np.delete(seeds, centre_index, axis=0)
+    # the half-space closer to the seed than to another: (x - midpoint)·(other - seed) ≤ 0,
+    # written as a·x + b ≤ 0 for scipy; then the six faces of the block 0 ≤ x ≤ extent
+    normals = others - seed
+    offsets = -np.einsum("ij,ij->i", normals, (others + seed) / 2.0)
+    eye = np.eye(3)
+    box = np.vstack([np.column_stack([-eye, np.zeros(3)]), np.column_stack([eye, -extent])])
+    halfspaces = np.vstack([np.column_stack([normals, offsets]), box])
+    vertices = HalfspaceIntersection(halfspaces, seed).intersections
+    hull = ConvexHull(vertices)
+    mesh = trimesh.Trimesh(vertices=hull.points, faces=hull.simplices, process=True)
+    mesh.fix_normals()
+    return trimesh.convex.convex_hull(mesh)
 
 
 def voronoi_cell(rng: np.random.Generator, volume_mm3: float) -> Shape:
@@ -115,38 +143,19 @@ def voronoi_cell(rng: np.random.Generator, volume_mm3: float) -> Shape:
     Shape
         Kind ``"voronoi_cell"``, flat-shaded.
     """
-    _check_volume(volume_mm3)
-    n = 5
-    grid = np.stack(np.meshgrid(*[np.arange(n)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
-    seeds = (grid + 0.5 + rng.uniform(-0.45, 0.45, size=grid.shape)) / n
-    extent = rng.uniform(0.6, 1.0, size=3)
-    seeds = seeds * extent
-    centre_index = int(np.argmin(np.linalg.norm(seeds - extent / 2.0, axis=1)))
-    seed = seeds[centre_index]
-    others = np.delete(seeds, centre_index, axis=0)
-    # the half-space closer to the seed than to another: (x - midpoint)·(other - seed) ≤ 0,
-    # written as a·x + b ≤ 0 for scipy; then the six faces of the block 0 ≤ x ≤ extent
-    normals = others - seed
-    offsets = -np.einsum("ij,ij->i", normals, (others + seed) / 2.0)
-    eye = np.eye(3)
-    box = np.vstack([np.column_stack([-eye, np.zeros(3)]), np.column_stack([eye, -extent])])
-    halfspaces = np.vstack([np.column_stack([normals, offsets]), box])
-    vertices = HalfspaceIntersection(halfspaces, seed).intersections
-    hull = ConvexHull(vertices)
-    mesh = trimesh.Trimesh(vertices=hull.points, faces=hull.simplices, process=True)
-    mesh.fix_normals()
-    mesh = trimesh.convex.convex_hull(mesh)
-    mesh.apply_transform(_rotation4(random_rotation(rng)))
-    return _finish("voronoi_cell", mesh, volume_mm3, smooth=False)
+    check_volume(volume_mm3)
+    mesh = cell_mesh(rng, lambda: rng.uniform(0.6, 1.0, size=3))
+    mesh.apply_transform(rotation4(random_rotation(rng)))
+    return finish_shape("voronoi_cell", mesh, volume_mm3, smooth=False)
 
 
-def _rotation4(rotation: np.ndarray) -> np.ndarray:
+def rotation4(rotation: np.ndarray) -> np.ndarray:
     matrix = np.eye(4)
     matrix[:3, :3] = rotation
     return matrix
 
 
-def _smooth_noise(rng: np.random.Generator, directions: np.ndarray, terms: int) -> np.ndarray:
+def smooth_noise(rng: np.random.Generator, directions: np.ndarray, terms: int) -> np.ndarray:
     """Sum of random plane waves (2.5–6 rad per unit length, amplitude ∝ 1/frequency) on the
     unit sphere: a smooth field of zero mean and unit RMS, with bumps and dents a few tenths
     of the radius across."""
@@ -182,19 +191,19 @@ def rock(rng: np.random.Generator, volume_mm3: float, *, subdivisions: int = 4) 
     Shape
         Kind ``"rock"``, smooth-shaded.
     """
-    _check_volume(volume_mm3)
+    check_volume(volume_mm3)
     base = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
     directions = base.vertices / np.linalg.norm(base.vertices, axis=1, keepdims=True)
     for _ in range(20):
         amplitude = rng.uniform(0.12, 0.22)
-        radius = 1.0 + amplitude * _smooth_noise(rng, directions, terms=12)
+        radius = 1.0 + amplitude * smooth_noise(rng, directions, terms=12)
         radius = np.maximum(radius, 0.35)
         axes = np.array([1.0, rng.uniform(0.6, 0.95), rng.uniform(0.45, 0.8)])
         vertices = directions * radius[:, None] * axes
         mesh = trimesh.Trimesh(vertices=vertices, faces=base.faces.copy(), process=False)
         if mesh.convex_hull.volume > (1.0 + _MIN_CONCAVITY) * mesh.volume:
-            mesh.apply_transform(_rotation4(random_rotation(rng)))
-            return _finish("rock", mesh, volume_mm3, smooth=True)
+            mesh.apply_transform(rotation4(random_rotation(rng)))
+            return finish_shape("rock", mesh, volume_mm3, smooth=True)
     raise GeometryError("could not draw a non-convex rock in 20 tries")
 
 
@@ -219,7 +228,7 @@ def box(rng: np.random.Generator, volume_mm3: float, *, cuts: int | None = None)
     Shape
         Kind ``"box"``, flat-shaded.
     """
-    _check_volume(volume_mm3)
+    check_volume(volume_mm3)
     if cuts is None:
         cuts = 0 if rng.uniform() < 0.4 else int(rng.integers(1, 5))
     if cuts < 0:
@@ -242,7 +251,7 @@ def box(rng: np.random.Generator, volume_mm3: float, *, cuts: int | None = None)
     hull = ConvexHull(vertices)
     mesh = trimesh.Trimesh(vertices=hull.points, faces=hull.simplices, process=True)
     mesh = trimesh.convex.convex_hull(mesh)
-    return _finish("box", mesh, volume_mm3, smooth=False)
+    return finish_shape("box", mesh, volume_mm3, smooth=False)
 
 
 def sphere(radius_mm: float, *, subdivisions: int = 5) -> Shape:
@@ -268,8 +277,8 @@ def sphere(radius_mm: float, *, subdivisions: int = 5) -> Shape:
 def random_shape(
     rng: np.random.Generator, volume_range_mm3: tuple[float, float], kind: str | None = None
 ) -> Shape:
-    """A shape of ``kind`` (default: a cell or a rock, equally likely), volume log-uniform in
-    range."""
+    """A shape of ``kind`` (one of :data:`SHAPE_KINDS`; default: a cell or a rock, equally
+    likely), volume log-uniform in range."""
     low, high = volume_range_mm3
     if not 0 < low <= high:
         raise InputError(
@@ -284,4 +293,8 @@ def random_shape(
         return rock(rng, volume)
     if kind == "box":
         return box(rng, volume)
+    from fragtrack.synth import families  # it builds on this module's shapes
+
+    if kind in families.FAMILY_KINDS:
+        return getattr(families, kind)(rng, volume)
     raise InputError(f"is {kind!r}", field="kind", expected=str(list(SHAPE_KINDS)))
