@@ -5,6 +5,7 @@ manifest writers on several processes."""
 from __future__ import annotations
 
 import hashlib
+import json
 import pickle
 import shutil
 import signal
@@ -98,7 +99,8 @@ def test_tables_keep_the_parquet_schema_convention(store, tmp_path):
     local = write_table(tmp_path / "f.parquet", _fragments(), GT_FRAGMENTS)
     assert store.read_bytes(key) == local.read_bytes()
     metadata = pq.read_schema(local).metadata[b"fragtrack"]
-    assert metadata == b'{"table": "gt_fragments", "schema_version": 1}'
+    info = json.loads(metadata)
+    assert (info["table"], info["schema_version"]) == ("gt_fragments", 1)
     pd.testing.assert_frame_equal(read_table(local), back)
     store.write_bytes("e1/tracks.parquet", b"not parquet")
     with pytest.raises(SchemaError, match="not a readable Parquet"):
