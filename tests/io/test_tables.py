@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import pandas as pd
 import pyarrow.parquet as pq
@@ -66,3 +67,83 @@ def test_a_file_of_an_older_table_version_is_refused_by_name(tmp_path):
     with pytest.raises(SchemaError, match=f"schema version {TRACKS.version - 1}") as info:
         read_table(path, TRACKS)
     assert "tracks.parquet" in str(info.value) and "schema_version" in str(info.value)
+
+
+def _tracks(fps: float) -> pd.DataFrame:
+    frames = [3, 4, 5]
+    rows = {name: [0.0] * 3 for name in TRACKS.names}
+    rows.update(
+        experiment_id=["e1"] * 3,
+        track_id=[1] * 3,
+        frame=frames,
+        t_s=[f / fps for f in frames],
+        status=["measured"] * 3,
+        centre_source=["silhouette"] * 3,
+        detection_id_a=[0] * 3,
+        detection_id_b=[0] * 3,
+        x_mm=[1.0, 2.0, 3.5],
+    )
+    return pd.DataFrame(rows)
+
+
+def test_duckdb_reads_each_columns_unit_and_description_and_the_fps(tmp_path):
+    duckdb = pytest.importorskip("duckdb")
+    path = write_table(tmp_path / "tracks.parquet", _tracks(12_500.0), TRACKS)
+    rows = duckdb.sql(f"select frame, x_mm from read_parquet('{path}') order by frame").fetchall()
+    assert rows == [(3, 1.0), (4, 2.0), (5, 3.5)]
+    kv = dict(
+        duckdb.sql(
+            f"select decode(key), decode(value) from parquet_kv_metadata('{path}')"
+        ).fetchall()
+    )
+    info = json.loads(kv["fragtrack"])
+    assert info["table"] == "tracks" and info["schema_version"] == TRACKS.version
+    assert info["fps"] == pytest.approx(12_500.0, rel=1e-12)
+    assert "Y down" in info["frame_of_reference"]
+    names = {
+        name for (name,) in duckdb.sql(f"select name from parquet_schema('{path}')").fetchall()
+    }
+    assert set(TRACKS.names) <= names
+    # field metadata as every Arrow reader sees it (DuckDB 1.5 keeps it in the Arrow schema)
+    schema = pq.read_schema(path)
+    vy = schema.field("vy_smooth_mm_s").metadata
+    assert vy[b"unit"] == b"mm/s"
+    assert vy[b"description"].startswith(b"as vx_smooth_mm_s: smoothed velocity")
+    assert schema.field("t_s").metadata[b"unit"] == b"s"
+    assert schema.field("ax_smooth_mm_s2").metadata[b"unit"] == b"mm/s2"
+    assert b"unit" not in schema.field("status").metadata
+    # DuckDB drops Arrow's field metadata: the same descriptions are in the key-value metadata
+    units = dict(
+        duckdb.sql(
+            f"""select s.name,
+              json_extract_string(decode(m.value), '$.columns.' || s.name || '.unit')
+            from parquet_schema('{path}') s, parquet_kv_metadata('{path}') m
+            where decode(m.key) = 'fragtrack' and s.name != 'schema'"""
+        ).fetchall()
+    )
+    assert units["x_mm"] == "mm" and units["vz_flight_mm_s"] == "mm/s"
+    assert units["track_id"] is None
+    assert info["columns"]["y_mm"]["description"].startswith("as x_mm: Kalman-filtered")
+
+
+def test_every_schema_column_gets_a_description_and_units_follow_the_names():
+    from fragtrack.io.tables import column_description, column_unit
+    from fragtrack.schema import ALL_SCHEMAS, FRAGMENTS
+
+    for schema in ALL_SCHEMAS.values():
+        for column in schema.columns:
+            assert column_description(schema, column.name), (schema.name, column.name)
+    units = {c.name: column_unit(c) for c in FRAGMENTS.columns}
+    assert units["density_g_cm3"] == "g/cm3" and units["volume_mm3"] == "mm3"
+    assert units["kinetic_energy_j"] == "J" and units["launch_t_s"] == "s"
+    assert units["spin_rad_s"] == "rad/s" and units["mass_lo_g"] == "g"
+    assert units["status"] == "" and units["track_id"] == ""
+
+
+def test_fps_is_left_out_when_the_rows_disagree_and_taken_when_given(tmp_path):
+    rows = _tracks(1000.0)
+    rows.loc[2, "t_s"] = 1.0  # frame 5 at 1 s: no single rate
+    path = write_table(tmp_path / "t.parquet", rows, TRACKS)
+    assert "fps" not in json.loads(pq.read_schema(path).metadata[b"fragtrack"])
+    path = write_table(tmp_path / "g.parquet", _fragments(), GT_FRAGMENTS, fps=500.0)
+    assert json.loads(pq.read_schema(path).metadata[b"fragtrack"])["fps"] == 500.0
