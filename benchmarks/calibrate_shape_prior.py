@@ -98,7 +98,7 @@ def _group(frame: pd.DataFrame) -> pd.Series:
 
 def evaluate(prior: ShapePrior, frame: pd.DataFrame) -> dict[str, float]:
     """Held-out figures of a prior on sample rows."""
-    errors, covered = [], []
+    errors, covered, bounded = [], [], []
     for _, row in frame[frame["status"] == "ok"].iterrows():
         ratios, extrapolated = prior.predict(
             {name: row[f"feature_{name}"] for name in prior.features}
@@ -112,6 +112,7 @@ def evaluate(prior: ShapePrior, frame: pd.DataFrame) -> dict[str, float]:
         truth = row["volume_true_mm3"]
         errors.append(abs(estimate / truth - 1.0) * 100.0)
         covered.append(low <= truth <= high)
+        bounded.append(truth <= row["volume_band_hi_mm3"])
     if not errors:
         return {"fragments": 0}
     return {
@@ -119,6 +120,7 @@ def evaluate(prior: ShapePrior, frame: pd.DataFrame) -> dict[str, float]:
         "estimate_median_abs_error_pct": float(np.median(errors)),
         "estimate_p90_abs_error_pct": float(np.percentile(errors, 90)),
         "interval_coverage": float(np.mean(covered)),
+        "bound_holds": float(np.mean(bounded)),
     }
 
 

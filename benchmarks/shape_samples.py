@@ -38,7 +38,13 @@ VOLUME_RANGE_MM3 = (100.0, 20_000.0)
 MAX_TRAVEL_MM = 60.0
 POSITION_SIGMA_MM = 0.01
 ORIENTATIONS = ("aligned", "near_aligned", "random")
-RIGS = ("make_rig", "precise")
+RIGS = ("make_rig", "precise", "varied")
+VARIED_DISTANCE_MM = (250.0, 1000.0)
+"""Working distances of ``"varied"`` rigs (log-uniform)."""
+VARIED_FIELD_MM = (80.0, 200.0)
+"""Fields of view of ``"varied"`` rigs at the working distance (uniform); the lens follows."""
+REFERENCE_FIELD_MM = 120.0
+"""The field of view the track spread and travel are given for; they scale with it."""
 PRECISE_SPREAD_MM = 5.0
 NEAR_ALIGNED_DEG = (2.0, 10.0)
 
@@ -57,6 +63,8 @@ class Sample:
     travel_mm: float
     orientation: str = "random"
     rig: str = "make_rig"
+    working_distance_mm: float = 300.0
+    field_of_view_mm: float = REFERENCE_FIELD_MM
 
 
 def precise_cameras(cameras: dict) -> dict:
@@ -82,14 +90,19 @@ def precise_cameras(cameras: dict) -> dict:
 
 
 def _track(
-    rng: np.random.Generator, frames: int, spread_mm: float = 25.0
+    rng: np.random.Generator,
+    frames: int,
+    spread_mm: float = 25.0,
+    centre_mm: np.ndarray | None = None,
+    max_travel_mm: float = MAX_TRAVEL_MM,
 ) -> tuple[np.ndarray, float]:
-    start = working_point(300.0) + rng.uniform(-spread_mm, spread_mm, size=3)
+    centre = working_point(300.0) if centre_mm is None else centre_mm
+    start = centre + rng.uniform(-spread_mm, spread_mm, size=3)
     if frames == 1:
         return start[None, :], 0.0
     direction = rng.standard_normal(3)
     direction /= np.linalg.norm(direction)
-    travel = rng.uniform(0.0, MAX_TRAVEL_MM)
+    travel = rng.uniform(0.0, max_travel_mm)
     steps = np.linspace(-0.5, 0.5, frames)[:, None]
     return start + steps * travel * direction, float(travel)
 
@@ -139,21 +152,29 @@ def make_sample(
     frames : int, optional
         Frames of the track; default: 1 for one sample in five, else 5.
     kind : str, optional
-        ``"voronoi_cell"``, ``"rock"`` or ``"box"``; default: a cell or a rock, equally likely.
+        One of :data:`fragtrack.synth.shapes.SHAPE_KINDS`; default: a cell or a rock, equally
+        likely.
     orientation : str, optional
         A box's orientation, one of :data:`ORIENTATIONS`; default: drawn, equally likely.
         Cells and rocks are always turned at random.
     rig : str
-        ``"make_rig"`` (default) or ``"precise"`` (:func:`precise_cameras`, tracks near the
-        working point).
+        ``"make_rig"`` (default: 300 mm, 120 mm field), ``"precise"`` (:func:`precise_cameras`,
+        tracks near the working point) or ``"varied"`` (working distance and field of view
+        drawn from :data:`VARIED_DISTANCE_MM` and :data:`VARIED_FIELD_MM`, the track's spread
+        and travel scaled with the field).
     config : ShapeConfig, optional
         Settings of the hull.
     """
     if rig not in RIGS:
         raise InputError(f"is {rig!r}", field="rig", expected=str(list(RIGS)))
     rng = np.random.default_rng(seed)
-    cameras = {camera.camera_id: camera for camera in make_rig(rng).cameras}
-    spread = 25.0
+    distance, field = 300.0, REFERENCE_FIELD_MM
+    if rig == "varied":
+        distance = float(np.exp(rng.uniform(*np.log(VARIED_DISTANCE_MM))))
+        field = float(rng.uniform(*VARIED_FIELD_MM))
+    rig_cameras = make_rig(rng, working_distance_mm=distance, field_of_view_mm=field).cameras
+    cameras = {camera.camera_id: camera for camera in rig_cameras}
+    spread = 25.0 * field / REFERENCE_FIELD_MM
     if rig == "precise":
         cameras, spread = precise_cameras(cameras), PRECISE_SPREAD_MM
     if frames is None:
@@ -171,7 +192,13 @@ def make_sample(
         orientation = "random"
         rotation = random_rotation(rng)
     for _ in range(50):
-        track, travel = _track(rng, frames, spread)
+        track, travel = _track(
+            rng,
+            frames,
+            spread,
+            working_point(distance),
+            MAX_TRAVEL_MM * field / REFERENCE_FIELD_MM,
+        )
         try:
             contours = {
                 f: {
@@ -196,7 +223,20 @@ def make_sample(
         raise GeometryError(f"sample {seed}: no track inside both images in 50 draws")
     noisy = {f: track[f] + rng.normal(0.0, POSITION_SIGMA_MM, size=3) for f in range(frames)}
     hull = fragment_hull(contours, cameras, noisy, config)
-    return Sample(seed, shape, rotation, noisy, contours, cameras, hull, travel, orientation, rig)
+    return Sample(
+        seed,
+        shape,
+        rotation,
+        noisy,
+        contours,
+        cameras,
+        hull,
+        travel,
+        orientation,
+        rig,
+        distance,
+        field,
+    )
 
 
 def sample_row(sample: Sample) -> dict[str, float | int | str]:
@@ -207,6 +247,8 @@ def sample_row(sample: Sample) -> dict[str, float | int | str]:
         "kind": sample.shape.kind,
         "orientation": sample.orientation,
         "rig": sample.rig,
+        "working_distance_mm": sample.working_distance_mm,
+        "field_of_view_mm": sample.field_of_view_mm,
         "status": hull.status,
         "volume_true_mm3": sample.shape.volume_mm3,
         "volume_bound_mm3": hull.volume_bound_mm3,

@@ -71,6 +71,10 @@ class ShapePrior:
         Range of each feature in the calibration set; inputs are clipped to it.
     coefficients : (Q, F + 1) ndarray
         Per quantile: intercept, then one coefficient per standardized feature.
+    interval_margin : float
+        Log margin that lowers the lowest and raises the highest quantile, so that the interval
+        also holds for shape families the fit did not see (calibrated by leaving one family out
+        at a time); 0 for priors calibrated without it.
     provenance : dict
         How the calibration was made (script, seeds, sample counts, validation figures).
     """
@@ -83,6 +87,7 @@ class ShapePrior:
     low: np.ndarray
     high: np.ndarray
     coefficients: np.ndarray
+    interval_margin: float = 0.0
     provenance: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -102,6 +107,8 @@ class ShapePrior:
         object.__setattr__(self, "coefficients", coefficients)
         if list(self.quantiles) != sorted(self.quantiles):
             raise InputError(f"are {self.quantiles}", field="quantiles", expected="ascending")
+        if not (np.isfinite(self.interval_margin) and self.interval_margin >= 0):
+            raise InputError(f"is {self.interval_margin}", field="interval_margin", expected="≥ 0")
 
     def feature_vector(self, features: Mapping[str, float]) -> tuple[np.ndarray, bool]:
         """(F,) features in this prior's order, clipped to the calibration range, and whether
@@ -127,7 +134,10 @@ class ShapePrior:
         """
         x, extrapolated = self.feature_vector(features)
         z = np.concatenate([[1.0], (x - self.mean) / self.scale])
-        return np.sort(np.exp(self.coefficients @ z)), extrapolated
+        ratios = np.sort(np.exp(self.coefficients @ z))
+        ratios[0] *= np.exp(-self.interval_margin)
+        ratios[-1] *= np.exp(self.interval_margin)
+        return ratios, extrapolated
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -141,6 +151,7 @@ class ShapePrior:
             "low": self.low.tolist(),
             "high": self.high.tolist(),
             "coefficients": self.coefficients.tolist(),
+            "interval_margin": self.interval_margin,
             "provenance": self.provenance,
         }
 
@@ -161,6 +172,7 @@ class ShapePrior:
                 low=data["low"],
                 high=data["high"],
                 coefficients=data["coefficients"],
+                interval_margin=float(data.get("interval_margin", 0.0)),
                 provenance=dict(data.get("provenance", {})),
             )
         except KeyError as exc:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -92,3 +94,18 @@ def test_version_1_stays_loadable():
     assert first.version == 1 and first.provenance["train_fragments"] == 400
     with pytest.raises(InputError, match="version"):
         shipped_prior(7)
+
+
+def test_interval_margin_widens_only_the_ends_and_round_trips():
+    rng = np.random.default_rng(3)
+    rows, ratios = _population(rng, 300)
+    prior = calibrate(rows, ratios, features=("a", "b"))
+    wider = dataclasses.replace(prior, interval_margin=0.2)
+    plain, _ = prior.predict({"a": 0.3, "b": 0.6})
+    widened, _ = wider.predict({"a": 0.3, "b": 0.6})
+    assert widened[0] == pytest.approx(plain[0] * np.exp(-0.2))
+    assert widened[1] == pytest.approx(plain[1])  # the estimate does not move
+    assert widened[2] == pytest.approx(plain[2] * np.exp(0.2))
+    assert prior_from_json(prior_to_json(wider)).interval_margin == pytest.approx(0.2)
+    with pytest.raises(InputError, match="interval_margin"):
+        dataclasses.replace(prior, interval_margin=-0.1)
