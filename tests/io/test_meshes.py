@@ -1,7 +1,9 @@
-"""GLB meshes: metres in the file, millimetres in memory, extras, atomic writes."""
+"""GLB meshes: glTF's frame (metres, +Y up) in the file, rig-frame millimetres in memory,
+names and extras, the animated scene, the Khronos validator, atomic writes."""
 
 from __future__ import annotations
 
+import io
 import json
 import struct
 
@@ -10,8 +12,16 @@ import pytest
 import trimesh
 
 from fragtrack.errors import InputError
-from fragtrack.io.meshes import mesh_from_glb, mesh_to_glb, read_mesh_glb, write_mesh_glb
+from fragtrack.io.meshes import (
+    SceneFragment,
+    mesh_from_glb,
+    mesh_to_glb,
+    read_mesh_glb,
+    scene_to_glb,
+    write_mesh_glb,
+)
 from fragtrack.synth.shapes import rock
+from tests.exports.validator import errors, validate
 
 
 def _gltf_json(data: bytes) -> dict:
@@ -47,13 +57,85 @@ def test_round_trip_keeps_the_mesh_and_the_extras(tmp_path):
     assert extras["frames_used"] == [1, 2, 3]
 
 
-def test_file_is_in_metres():
+def test_file_is_in_metres_with_y_up():
     box = trimesh.creation.box((10.0, 20.0, 30.0))
+    box.apply_translation([100.0, 40.0, 500.0])  # right of, below and in front of camera 0
     tree = _gltf_json(mesh_to_glb(box, fragment_id=1, experiment_id="e", method="m"))
     accessor = tree["accessors"][tree["meshes"][0]["primitives"][0]["attributes"]["POSITION"]]
-    assert accessor["max"] == pytest.approx([0.005, 0.010, 0.015])
+    # glTF: +Y up, the viewer looks along -Z: below camera 0 is -Y, in front of it is -Z
+    assert accessor["min"] == pytest.approx([0.095, -0.050, -0.515])
+    assert accessor["max"] == pytest.approx([0.105, -0.030, -0.485])
     assert tree["scenes"][0]["extras"]["units"] == "m"
     assert tree["meshes"][0]["extras"]["fragment_id"] == 1
+    assert tree["nodes"][0]["name"] == tree["meshes"][0]["name"] == "e/fragment-1"
+    rig_from_gltf = np.array(tree["nodes"][0]["extras"]["rig_from_gltf"]).reshape(4, 4)
+    assert rig_from_gltf @ [0.1, -0.04, -0.5, 1.0] == pytest.approx([100.0, 40.0, 500.0, 1.0])
+    assert np.linalg.det(rig_from_gltf[:3, :3]) > 0  # a rotation: right-handed stays so
+
+
+def test_a_glb_written_before_the_gltf_frame_still_reads_in_rig_axes():
+    box = trimesh.creation.box((10.0, 20.0, 30.0))
+    box.apply_translation([0.0, 40.0, 0.0])
+    old = trimesh.Trimesh(vertices=box.vertices * 1e-3, faces=box.faces, process=False)
+    scene = trimesh.Scene()
+    scene.add_geometry(old, geom_name="fragment", node_name="fragment")
+    scene.metadata.update(units="m", scale_from_mm=1e-3, fragment_id=2, experiment_id="e")
+    back, extras = mesh_from_glb(trimesh.exchange.gltf.export_glb(scene, include_normals=False))
+    assert extras["fragment_id"] == 2
+    assert back.bounds == pytest.approx(box.bounds, abs=1e-4)
+
+
+def _scene_fragments() -> list[SceneFragment]:
+    frames = np.arange(10, 16)
+    one = SceneFragment(
+        3,
+        trimesh.creation.icosphere(subdivisions=2, radius=4.0),
+        frames,
+        np.column_stack([frames * 2.0, 50.0 + frames**2 * 0.1, np.full(6, 400.0)]),
+    )
+    two = SceneFragment(
+        5, trimesh.creation.box((6.0, 6.0, 6.0)), np.array([12]), np.array([[-30.0, 0.0, 420.0]])
+    )
+    return [one, two]
+
+
+def test_scene_places_fragments_at_the_reference_frame_and_animates_their_tracks(tmp_path):
+    data = scene_to_glb(_scene_fragments(), experiment_id="exp-001", fps=12_500.0)
+    tree = _gltf_json(data)
+    assert [n["name"] for n in tree["nodes"]] == ["exp-001/fragment-3", "exp-001/fragment-5"]
+    assert tree["scenes"][0]["extras"]["reference_frame"] == 12  # both tracked there, earliest
+    # the node stands at the track's position at frame 12, in glTF axes, metres
+    assert tree["nodes"][0]["translation"] == pytest.approx([0.024, -0.0644, -0.4])
+    (animation,) = tree["animations"]
+    channel = animation["channels"][0]
+    assert channel["target"] == {"node": 0, "path": "translation"}
+    sampler = animation["samplers"][channel["sampler"]]
+    times = tree["accessors"][sampler["input"]]
+    assert times["count"] == 6 and times["min"] == [0.0]
+    assert times["max"] == pytest.approx([5 / 30.0])
+    loaded = trimesh.load(io.BytesIO(data), file_type="glb", force="scene", process=False)
+    transform, geometry = loaded.graph["exp-001/fragment-3"]
+    world = trimesh.transform_points(loaded.geometry[geometry].vertices, transform)
+    # where a viewer puts the sphere (radius 4 mm, centre 64.4 mm below camera 0's axis): up
+    # is +Y, so its top is the rig's smallest y
+    assert world[:, 1].max() == pytest.approx(-(64.4 - 4.0) / 1000, abs=1e-6)
+    assert world[:, 2].mean() == pytest.approx(-0.4, abs=1e-6)
+    path = tmp_path / "scene.glb"
+    path.write_bytes(data)
+    (report,) = validate(path)
+    assert errors(report) == [] and report["issues"]["numWarnings"] == 0, report["issues"]
+    assert report["info"]["animationCount"] == 1
+
+
+def test_fragment_glb_passes_the_khronos_validator(tmp_path):
+    shape = rock(np.random.default_rng(4), 2500.0)
+    path = tmp_path / "4.glb"
+    write_mesh_glb(
+        path, shape.mesh, fragment_id=4, experiment_id="exp-001", method="visual_hull_cones"
+    )
+    (report,) = validate(path)
+    assert errors(report) == [] and report["issues"]["numWarnings"] == 0, report["issues"]
+    assert report["info"]["totalTriangleCount"] == len(shape.mesh.faces)
 
 
 def test_bad_input_is_a_clear_error(tmp_path):
