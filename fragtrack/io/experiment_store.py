@@ -232,3 +232,8 @@ class ExperimentStore:
     def write_report(self, markdown: str) -> Outputs:
         key = self.keys.report
         return {key: self.store.write_text(key, markdown)}
+
+    def write_html_report(self, document: str) -> Outputs:
+        """The experiment's HTML report (``report.html``, beside ``report.md``)."""
+        key = f"{self.experiment_id}/report.html"
+        return {key: self.store.write_text(key, document)}
