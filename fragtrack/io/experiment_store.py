@@ -229,6 +229,11 @@ class ExperimentStore:
             return empty(TRACKS)
         return self.store.read_table(self.keys.tracks, TRACKS)
 
+    def write_scene(self, glb: bytes) -> Outputs:
+        """Every fragment's mesh in one animated glTF scene (``scene.glb``)."""
+        key = f"{self.experiment_id}/scene.glb"
+        return {key: self.store.write_bytes(key, glb)}
+
     def write_report(self, markdown: str) -> Outputs:
         key = self.keys.report
         return {key: self.store.write_text(key, markdown)}

@@ -1,11 +1,13 @@
 """The export step: every fragment's row into ``fragments.parquet``, their re-centred track rows
-into ``tracks.parquet``, and ``report.md`` with the stages, problems and failures."""
+into ``tracks.parquet``, the meshes into an animated ``scene.glb``, and ``report.md`` with the
+stages, problems and failures."""
 
 from __future__ import annotations
 
 import pandas as pd
 
 from fragtrack.config import ShapeConfig
+from fragtrack.exports.scene import experiment_scene
 from fragtrack.io.experiment_store import ExperimentStore, Outputs
 from fragtrack.io.manifest import Manifest, read_manifest
 from fragtrack.report.experiment import experiment_report
@@ -69,6 +71,9 @@ def export_action(
     fragments = fragments.sort_values("track_id", kind="stable").reset_index(drop=True)
     written = outputs.write_fragments(fragments)
     written.update(outputs.write_tracks(merge_centred_tracks(outputs, fragments)))
+    scene = experiment_scene(outputs, fragments, experiment.fps)
+    if scene is not None:
+        written.update(outputs.write_scene(scene))
     manifest = read_manifest(outputs.store, outputs.experiment_id)
     problems = [
         *manifest.problems,
