@@ -1,6 +1,6 @@
 """The export step: every fragment's row into ``fragments.parquet``, their re-centred track rows
 into ``tracks.parquet``, the meshes into an animated ``scene.glb``, and ``report.md`` with the
-stages, problems and failures."""
+stages, problems and failures, and ``report.html`` (:mod:`fragtrack.report.store_reports`)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from fragtrack.exports.scene import experiment_scene
 from fragtrack.io.experiment_store import ExperimentStore, Outputs
 from fragtrack.io.manifest import Manifest, read_manifest
 from fragtrack.report.experiment import experiment_report
+from fragtrack.report.store_reports import write_experiment_report
 from fragtrack.schema import FRAGMENTS, from_records
 from fragtrack.shape.reconstruct import failed_row
 from fragtrack.steps.declared import Step, StepContext
@@ -54,7 +55,8 @@ def export_action(
     context: StepContext, *, fragment_ids: list[int], failed: dict[str, str], shape: ShapeConfig
 ) -> Outputs:
     """Merge the completed fragments' rows and the failed ones into ``fragments.parquet``,
-    the re-centred track rows into ``tracks.parquet``, and write ``report.md``."""
+    the re-centred track rows into ``tracks.parquet``, and write ``report.md`` and
+    ``report.html``."""
     outputs = context.outputs
     experiment = context.experiment()
     failures = {int(tid): error for tid, error in failed.items()}
@@ -70,7 +72,8 @@ def export_action(
     fragments = pd.concat(tables, ignore_index=True) if tables else from_records([], FRAGMENTS)
     fragments = fragments.sort_values("track_id", kind="stable").reset_index(drop=True)
     written = outputs.write_fragments(fragments)
-    written.update(outputs.write_tracks(merge_centred_tracks(outputs, fragments)))
+    tracks = merge_centred_tracks(outputs, fragments)
+    written.update(outputs.write_tracks(tracks))
     scene = experiment_scene(outputs, fragments, experiment.fps)
     if scene is not None:
         written.update(outputs.write_scene(scene))
@@ -79,14 +82,13 @@ def export_action(
         *manifest.problems,
         *(f"fragment {tid} failed: {error}" for tid, error in sorted(failures.items())),
     ]
-    report = experiment_report(
-        experiment,
-        fragments,
-        problems,
-        _durations(manifest),
-        status="partial" if failures else "completed",
-    )
+    status = "partial" if failures else "completed"
+    durations = _durations(manifest)
+    report = experiment_report(experiment, fragments, problems, durations, status=status)
     written.update(outputs.write_report(report))
+    written.update(
+        write_experiment_report(outputs, experiment, fragments, tracks, problems, durations, status)
+    )
     return written
 
 
