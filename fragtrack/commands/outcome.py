@@ -15,7 +15,7 @@ from tqdm import tqdm
 
 from fragtrack.config import PipelineConfig
 from fragtrack.io.store import ArtifactStore
-from fragtrack.steps.archive import in_process_runner, run_archive, summary
+from fragtrack.steps.archive import in_process_runner, run_archive, summary, write_report
 from fragtrack.steps.experiment import ExperimentJob, ExperimentResult
 
 EXIT_OK = 0
@@ -73,4 +73,6 @@ def run_here(
             on_result=lambda _: bar.update(1),
             fresh=fresh,
         )
-    return summary(archive, store.url, [*results, *refused])
+    outcome = summary(archive, store.url, [*results, *refused])
+    write_report(store, outcome)
+    return outcome

@@ -29,6 +29,7 @@ from fragtrack.io.manifest import (
 )
 from fragtrack.io.store import ArtifactStore, check_experiment_id
 from fragtrack.io.yamlfile import read_yaml_mapping
+from fragtrack.report.store_reports import write_archive_report
 from fragtrack.steps.execute import InProcessExecutor, error_text
 from fragtrack.steps.experiment import (
     ExperimentJob,
@@ -221,6 +222,16 @@ def summary(
         "failed": sum(row["status"] not in ("completed", "partial") for row in rows),
         "results": rows,
     }
+
+
+def write_report(store: ArtifactStore, outcome: dict[str, Any]) -> str | None:
+    """Write the HTML report of a run's :func:`summary` into the store; its key, or None when
+    the store could not take it (logged: the run's results stand without it)."""
+    try:
+        return write_archive_report(store, outcome)
+    except FragtrackError as exc:
+        log.warning("the archive report was not written: %s", exc)
+        return None
 
 
 def run_archive_in_process(
