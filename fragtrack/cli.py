@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "fragtrack.commands.run",
     "fragtrack.commands.rerun",
     "fragtrack.commands.evaluate",
+    "fragtrack.commands.export",
     "fragtrack.commands.train_maskrcnn",
 )
 
