@@ -1,4 +1,5 @@
-"""``fragtrack info PATH [--json]``: what a frame source, an experiment or an archive holds."""
+"""``fragtrack info PATH [--json]``: what a frame source, an experiment, an archive or an
+artifact store holds (for a store: each experiment's status, fragments, mass, files and run)."""
 
 from __future__ import annotations
 
@@ -7,22 +8,28 @@ import json
 from pathlib import Path
 from typing import Any
 
-from fragtrack.errors import ArchiveError
+import numpy as np
+
+from fragtrack.errors import ArchiveError, FragtrackError
 from fragtrack.io.archive import open_archive, open_experiment
 from fragtrack.io.experiment_spec import EXPERIMENT_FILE
 from fragtrack.io.frames import IMAGE_SUFFIXES, open_frame_source
+from fragtrack.io.manifest import experiments_in_store, read_manifest
+from fragtrack.io.store import ArtifactStore, ExperimentKeys
 
 NAME = "info"
 HELP = (
-    "print what a frame source (image folder, .mraw/.cihx/.cih, video), an experiment or an "
-    "archive holds"
+    "print what a frame source (image folder, .mraw/.cihx/.cih, video), an experiment, an "
+    "archive or an artifact store holds"
 )
 EXIT_BROKEN = 2
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "path", type=Path, help="frame folder, .mraw/.cihx/.cih, video, experiment or archive"
+        "path",
+        type=Path,
+        help="frame folder, .mraw/.cihx/.cih, video, experiment, archive or artifact store",
     )
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
 
@@ -34,8 +41,71 @@ def _holds_images(folder: Path) -> bool:
     )
 
 
+def _is_store(folder: Path) -> bool:
+    """Whether ``folder`` is an artifact store: an experiment folder in it has manifest entries."""
+    return any(
+        (child / "manifest").is_dir() and not (child / EXPERIMENT_FILE).exists()
+        for child in folder.iterdir()
+        if child.is_dir() and not child.name.startswith(".")
+    )
+
+
+def _stored_experiment(store: ArtifactStore, experiment_id: str) -> dict[str, Any]:
+    """One experiment of a store: status, fragments, mass, files and when it ran."""
+    keys = ExperimentKeys(experiment_id)
+    manifest = read_manifest(store, experiment_id)
+    run = manifest.entry("run")
+    prefix = f"{experiment_id}/"
+    stored = [key.removeprefix(prefix) for key in store.list(experiment_id)]
+    files = sorted(name for name in stored if "/" not in name)
+    meshes = sum(name.startswith("meshes/") and name.endswith(".glb") for name in stored)
+    summary: dict[str, Any] = {
+        "kind": "stored_experiment",
+        "id": experiment_id,
+        "status": manifest.status,
+        "source": manifest.source,
+        "started_at": run.started_at if run else None,
+        "ended_at": run.ended_at if run else None,
+        "duration_s": run.duration_s if run else None,
+        "code_versions": sorted({e.code_version for e in manifest.entries if e.code_version}),
+        "failed_units": [e.key for e in manifest.failed()],
+        "problems": len(manifest.problems),
+        "files": files,
+        "meshes": meshes,
+        "fragments": None,
+        "fragments_ok": None,
+        "total_mass_g": None,
+    }
+    if keys.fragments.removeprefix(prefix) in files:
+        fragments = store.read_table(keys.fragments)
+        mass = fragments["mass_g"].to_numpy(dtype=np.float64)
+        summary.update(
+            fragments=len(fragments),
+            fragments_ok=int((fragments["status"] == "ok").sum()),
+            fragments_by_status=fragments["status"].value_counts().sort_index().to_dict(),
+            total_mass_g=float(np.nansum(mass)) if np.isfinite(mass).any() else None,
+        )
+    return summary
+
+
+def describe_store(path: Path) -> dict[str, Any]:
+    """The summary of an artifact store; an experiment that cannot be read is listed with
+    its error."""
+    store = ArtifactStore(path, create=False)
+    experiments = []
+    for experiment_id in experiments_in_store(store):
+        try:
+            experiments.append(_stored_experiment(store, experiment_id))
+        except FragtrackError as exc:
+            experiments.append(
+                {"kind": "stored_experiment", "id": experiment_id, "error": str(exc)}
+            )
+    return {"kind": "store", "path": str(path), "experiments": experiments}
+
+
 def describe_path(path: Path) -> dict[str, Any]:
-    """The summary of whatever ``path`` is (a frame source, an experiment or an archive).
+    """The summary of whatever ``path`` is (a frame source, an experiment, an archive or an
+    artifact store).
 
     Experiments are opened without requiring a calibration: ``calibrated`` says whether they
     have one. In an archive, an experiment that cannot be opened is listed with its error.
@@ -46,6 +116,8 @@ def describe_path(path: Path) -> dict[str, Any]:
         return open_frame_source(path).describe()
     if _holds_images(path):
         return open_frame_source(path).describe()
+    if _is_store(path):
+        return describe_store(path)
     entries = open_archive(path, require_calibration=False)
     if not entries:
         raise ArchiveError(
@@ -139,8 +211,37 @@ def _experiment_lines(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _stored_lines(summary: dict[str, Any]) -> list[str]:
+    if "error" in summary:
+        return [f"experiment {summary['id']}: ERROR {summary['error']}"]
+    if summary["fragments"] is None:
+        fragments = "no fragments table"
+    else:
+        statuses = ", ".join(f"{n} {s}" for s, n in summary["fragments_by_status"].items())
+        fragments = f"{summary['fragments']} fragment(s)" + (f" ({statuses})" if statuses else "")
+    mass = summary["total_mass_g"]
+    lines = [
+        f"experiment {summary['id']}  {summary['status']}  {fragments}, total mass "
+        + ("-" if mass is None else f"{mass:.4g} g"),
+        f"  run {_fmt(summary['started_at'])} … {_fmt(summary['ended_at'])}"
+        + (f" ({summary['duration_s']:.1f} s)" if summary["duration_s"] is not None else "")
+        + f", code {_fmt(summary['code_versions'])}, source {_fmt(summary['source'])}",
+        f"  files: {_fmt(summary['files'])}; {summary['meshes']} mesh(es) in meshes/",
+    ]
+    if summary["failed_units"]:
+        lines.append(f"  failed: {_fmt(summary['failed_units'])}")
+    if summary["problems"]:
+        lines.append(f"  problems: {summary['problems']} (see report.md)")
+    return lines
+
+
 def format_summary(summary: dict[str, Any]) -> str:
     """The human-readable form of :func:`describe_path`'s summary."""
+    if summary["kind"] == "store":
+        lines = [f"store {summary['path']}: {len(summary['experiments'])} experiment(s)"]
+        for experiment in summary["experiments"]:
+            lines += _stored_lines(experiment)
+        return "\n".join(lines)
     if summary["kind"] == "archive":
         lines = [f"archive {summary['path']}: {len(summary['experiments'])} experiment(s)"]
         for experiment in summary["experiments"]:
@@ -157,7 +258,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print(format_summary(summary))
-    broken = summary["kind"] == "archive" and any(
+    broken = summary["kind"] in ("archive", "store") and any(
         "error" in experiment for experiment in summary["experiments"]
     )
     return EXIT_BROKEN if broken else 0
