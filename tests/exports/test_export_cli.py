@@ -1,0 +1,101 @@
+"""``fragtrack export``: every format from a real store into ``STORE/exports/<format>/``; CSV and
+meshes read back equal to the store's; a broken experiment is reported by name and file while
+the others are exported; the store's GLBs pass the Khronos validator."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import trimesh
+
+from fragtrack import cli
+from fragtrack.io.meshes import read_mesh_glb
+from fragtrack.io.store import ArtifactStore
+from tests.exports.small_store import EXPERIMENT
+from tests.exports.validator import errors, validate
+
+
+@pytest.fixture
+def store_copy(small_store: Path, tmp_path: Path) -> Path:
+    return Path(shutil.copytree(small_store, tmp_path / "store"))
+
+
+def test_all_formats_land_in_the_store_and_read_back(store_copy: Path, capsys) -> None:
+    assert cli.main(["export", str(store_copy), "--format", "all"]) == 0
+    out = store_copy / "exports"
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["csv", "dltdv", "coco", "colmap", "obj", "ply", "stl"]
+    )
+    folder = out / "csv" / EXPERIMENT
+    assert {p.name for p in folder.iterdir()} == {
+        "detections.csv",
+        "matches.csv",
+        "points.csv",
+        "tracks.csv",
+        "fragments.csv",
+        "tracking-tracks.csv",
+    }
+    store = ArtifactStore(store_copy, create=False)
+    keys = store.experiment(EXPERIMENT)
+    for name in ("tracks", "fragments", "points"):
+        table = store.read_table(keys.table(name))
+        back = pd.read_csv(folder / f"{name}.csv")
+        assert list(back.columns) == list(table.columns)  # the names carry the units
+        numeric = table.select_dtypes("number").columns
+        assert np.allclose(
+            back[numeric].to_numpy(float), table[numeric].to_numpy(float), rtol=1e-9, equal_nan=True
+        )
+    detections = pd.read_csv(folder / "detections.csv")
+    first = store.read_table(keys.detections)["contour_uv_px"].iloc[0]
+    assert np.allclose(
+        np.array(detections["contour_uv_px"].iloc[0].split(), float), first, atol=1e-4
+    )
+    assert (out / "dltdv" / EXPERIMENT / f"{EXPERIMENT}-xypts.csv").is_file()
+    assert (out / "coco" / EXPERIMENT / "instances.json").is_file()
+    assert (out / "colmap" / EXPERIMENT / "rig" / "points3D.txt").is_file()
+    fragments = store.read_table(keys.fragments)
+    for track_id in fragments["track_id"]:
+        mesh, _ = read_mesh_glb(store_copy / EXPERIMENT / "meshes" / f"{track_id}.glb")
+        for ext in ("obj", "ply", "stl"):
+            back = trimesh.load(out / ext / EXPERIMENT / f"fragment-{track_id}.{ext}", process=True)
+            assert back.volume == pytest.approx(mesh.volume, rel=1e-5)
+            assert back.bounds == pytest.approx(mesh.bounds, abs=1e-4)  # rig frame, mm
+    printed = capsys.readouterr().out
+    assert f"csv {EXPERIMENT}: 6 file(s)" in printed
+
+
+def test_a_broken_experiment_is_named_and_the_others_are_exported(store_copy, tmp_path, capsys):
+    broken = "exp-001"
+    shutil.copytree(store_copy / EXPERIMENT, store_copy / broken)
+    (store_copy / broken / "tracks.parquet").write_bytes(b"not parquet")
+    out = tmp_path / "out"
+    code = cli.main(["export", str(store_copy), "--format", "dltdv", "--out", str(out)])
+    assert code == 1
+    message = capsys.readouterr().err
+    assert f"{broken}: {broken}-xypts.csv" in message and "tracks.parquet" in message
+    assert EXPERIMENT + ":" not in message
+    assert (out / EXPERIMENT / f"{EXPERIMENT}-xyzpts.csv").is_file()
+    assert not (out / broken).exists()
+    # one experiment asked for: only it
+    code = cli.main(
+        ["export", str(store_copy), "--format", "csv", "--experiment", broken, "--out", str(out)]
+    )
+    assert code == 1  # its tracks.csv fails, its other tables are written
+    assert (out / broken / "fragments.csv").is_file() and not (out / broken / "tracks.csv").exists()
+    assert cli.main(["export", str(store_copy), "--format", "csv", "--experiment", "nope"]) == 2
+
+
+def test_store_glbs_pass_the_khronos_validator_and_the_scene_is_animated(small_store: Path):
+    folder = small_store / EXPERIMENT
+    paths = [folder / "scene.glb", *sorted((folder / "meshes").glob("*.glb"))]
+    assert len(paths) == 3
+    reports = validate(*paths)
+    for report in reports:
+        assert errors(report) == [], report["issues"]
+        assert report["issues"]["numWarnings"] == 0, report["issues"]
+    assert reports[0]["info"]["animationCount"] == 1
+    assert reports[0]["info"]["drawCallCount"] == 2
