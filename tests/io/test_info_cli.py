@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import yaml
 
@@ -129,3 +131,67 @@ def test_info_errors_are_messages(main, capsys: pytest.CaptureFixture[str], tmp_
     assert "missing.mraw: MRAW file not found" in capsys.readouterr().err
     assert main(["info", str(tmp_path)]) == cli.EXIT_INPUT_ERROR
     assert "holds no experiment" in capsys.readouterr().err
+
+
+def _mark(folder: Path, entry: str, experiment_id: str, status: str) -> None:
+    path = folder / "manifest" / entry
+    data = json.loads(path.read_text())
+    data.update(experiment_id=experiment_id, status=status, error="planted failure")
+    path.write_text(json.dumps(data))
+
+
+def _rename(folder: Path, experiment_id: str) -> None:
+    for path in (folder / "manifest").rglob("*.json"):
+        _mark(folder, str(path.relative_to(folder / "manifest")), experiment_id, "completed")
+
+
+@pytest.fixture(scope="module")
+def three_experiment_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A real store (one run experiment) plus two copies: one whose fragment 1 failed
+    (partial), one whose track stage failed (failed)."""
+    from tests.exports.small_store import EXPERIMENT, make_small_store
+
+    store = make_small_store(tmp_path_factory.mktemp("info-store"))
+    for experiment_id in ("exp-partial", "exp-failed"):
+        shutil.copytree(store / EXPERIMENT, store / experiment_id)
+        _rename(store / experiment_id, experiment_id)
+    _mark(store / "exp-partial", "shape/fragment-1.json", "exp-partial", "failed")
+    _mark(store / "exp-failed", "track.json", "exp-failed", "failed")
+    return store
+
+
+def test_info_store_json_summarises_each_experiment(
+    main, capsys: pytest.CaptureFixture[str], three_experiment_store: Path
+) -> None:
+    store = three_experiment_store
+    code, summary = _json(main, capsys, str(store))
+    assert code == 0 and summary["kind"] == "store"
+    by_id = {e["id"]: e for e in summary["experiments"]}
+    assert sorted(by_id) == ["exp-000", "exp-failed", "exp-partial"]
+    assert [by_id[i]["status"] for i in ("exp-000", "exp-partial", "exp-failed")] == [
+        "completed",
+        "partial",
+        "failed",
+    ]
+    done = by_id["exp-000"]
+    fragments = pd.read_parquet(store / "exp-000" / "fragments.parquet")
+    assert done["fragments"] == len(fragments) == 2
+    assert done["fragments_by_status"] == {"ok": 2}
+    assert done["total_mass_g"] == pytest.approx(fragments["mass_g"].sum())
+    assert done["total_mass_g"] > 0
+    assert {"fragments.parquet", "tracks.parquet", "scene.glb", "report.md"} <= set(done["files"])
+    assert done["meshes"] == 2
+    run = json.loads((store / "exp-000" / "manifest" / "run.json").read_text())
+    assert done["started_at"] == run["started_at"] and done["duration_s"] == run["duration_s"]
+    assert by_id["exp-partial"]["failed_units"] == ["exp-partial/manifest/shape/fragment-1.json"]
+    assert by_id["exp-failed"]["failed_units"] == ["exp-failed/manifest/track.json"]
+
+
+def test_info_store_table(main, capsys: pytest.CaptureFixture[str], three_experiment_store):
+    assert main(["info", str(three_experiment_store)]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith(f"store {three_experiment_store}: 3 experiment(s)")
+    assert "experiment exp-000  completed  2 fragment(s) (2 ok), total mass" in text
+    assert "experiment exp-partial  partial" in text
+    assert "failed: exp-failed/manifest/track.json" in text
+    assert "scene.glb" in text and "2 mesh(es) in meshes/" in text
