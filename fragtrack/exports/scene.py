@@ -7,14 +7,18 @@ was cut from), so a fragment's node follows those positions; its rotation is not
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
 import trimesh
 
+from fragtrack.errors import InputError, StoreError
 from fragtrack.io.experiment_store import ExperimentStore
 from fragtrack.io.meshes import SceneFragment, mesh_from_glb, scene_to_glb
+
+log = logging.getLogger(__name__)
 
 SMOOTH = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
 FILTERED = ["x_mm", "y_mm", "z_mm"]
@@ -44,12 +48,16 @@ def scene_fragments(
 
 def experiment_scene(outputs: ExperimentStore, fragments: pd.DataFrame, fps: float) -> bytes | None:
     """``scene.glb`` of the fragments that have a mesh, along the track stage's positions;
-    None when no fragment has one."""
+    None when no fragment has one. A mesh that cannot be read is left out (with a warning)
+    rather than failing the export."""
     meshed = fragments[fragments["mesh_file"].astype(str) != ""]
-    meshes = {
-        int(tid): mesh_from_glb(outputs.store.read_bytes(outputs.keys.mesh(int(tid))))[0]
-        for tid in meshed["track_id"]
-    }
+    meshes = {}
+    for track_id in (int(t) for t in meshed["track_id"]):
+        try:
+            data = outputs.store.read_bytes(outputs.keys.mesh(track_id))
+            meshes[track_id], _ = mesh_from_glb(data)
+        except (StoreError, InputError) as exc:  # the fragment's own step reports its mesh
+            log.warning("scene.glb: fragment %s left out: %s", track_id, exc)
     placed = scene_fragments(outputs.read_tracking().tracks, meshes)
     if not placed:
         return None
