@@ -1,14 +1,19 @@
-"""Regenerate the shipped shape prior, ``fragtrack/data/shape_prior_v2.json``.
+"""Regenerate the shipped shape prior, ``fragtrack/data/shape_prior_v3.json``.
 
     .venv/bin/python -m benchmarks.calibrate_shape_prior [--train 400] [--boxes 150]
-        [--precise-boxes 60] [--validate 100] [--validate-boxes 60] [--rows DIR]
+        [--precise-boxes 60] [--family-train 80] [--validate 100] [--validate-boxes 60]
+        [--family-validate 60] [--rows DIR]
 
 Calibration set (:mod:`benchmarks.shape_samples`): cells and rocks with seeds
 1000 … 1000+train−1, and boxes (aligned, near-aligned and random orientations, a third each on
 average, 40 % without cut corners) with seeds 2000 … 2000+boxes−1 in ``make_rig`` rigs and
-seeds 2500 … in precise, paper-like rigs (:func:`benchmarks.shape_samples.precise_cameras`).
+seeds 2500 … in precise, paper-like rigs (:func:`benchmarks.shape_samples.precise_cameras`);
+and every family of :data:`fragtrack.synth.shapes.SHAPE_KINDS` in varied rigs (250–1000 mm),
+``--family-train`` each, seeds 30000 + 1000·k …. The interval margin is the one the
+families need when each is left out of the fit in turn (:func:`family_margin`).
 Held-out check: cells and rocks with seeds 5000 …, boxes with seeds 6000 … and 6500 …
-(precise rigs). The benchmark (:mod:`benchmarks.bench_shape`)
+(precise rigs), every family in varied rigs with seeds 20000 + 1000·k … (those of
+:mod:`benchmarks.bench_prior_families`). The benchmark (:mod:`benchmarks.bench_shape`)
 uses seeds below 1000, so none of its fragments was used here. Prints the held-out figures
 (overall and per kind and orientation) and records them in the file's ``provenance``.
 ``--rows`` keeps the sample rows (CSV) so that a refit need not regenerate them;
@@ -19,6 +24,7 @@ give the same quantiles.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import os
 import time
@@ -31,15 +37,20 @@ import pandas as pd
 from benchmarks.shape_samples import make_sample, sample_row
 from fragtrack.io.atomic import write_text_atomic
 from fragtrack.shape.hull import rectangularity_gap_log
-from fragtrack.shape.prior import FEATURES, PRIOR_VERSION, ShapePrior, calibrate, prior_to_json
+from fragtrack.shape.prior import FEATURES, ShapePrior, calibrate, prior_to_json
+from fragtrack.synth.shapes import SHAPE_KINDS
 
-OUTPUT = Path(__file__).resolve().parents[1] / "fragtrack" / "data" / "shape_prior_v2.json"
+VERSION = 3
+"""The version this script calibrates (:data:`fragtrack.shape.prior.PRIOR_VERSION` once shipped)."""
+OUTPUT = Path(__file__).resolve().parents[1] / "fragtrack" / "data" / f"shape_prior_v{VERSION}.json"
 TRAIN_SEED = 1000
 BOX_TRAIN_SEED = 2000
 VALIDATE_SEED = 5000
 BOX_VALIDATE_SEED = 6000
 PRECISE_TRAIN_SEED = 2500
 PRECISE_VALIDATE_SEED = 6500
+FAMILY_TRAIN_SEED = 30_000
+FAMILY_VALIDATE_SEED = 20_000
 Job = tuple[int, str | None, str]
 
 
@@ -144,9 +155,44 @@ def fit(
         [{name: row[f"feature_{name}"] for name in features} for _, row in ok.iterrows()],
         (ok["volume_true_mm3"] / ok["volume_bound_mm3"]).to_numpy(),
         features=features,
-        version=PRIOR_VERSION,
+        version=VERSION,
         provenance=provenance,
     )
+
+
+def needed_margin(prior: ShapePrior, frame: pd.DataFrame) -> np.ndarray:
+    """(N,) the log margin each ok row's interval would need to cover its true volume (as
+    :func:`fragtrack.shape.volume.estimate_volume` makes it: never above the bound ``V_hi``;
+    infinite where the truth lies above the bound)."""
+    margins = []
+    for _, row in frame[frame["status"] == "ok"].iterrows():
+        ratios, extrapolated = prior.predict(
+            {name: row[f"feature_{name}"] for name in prior.features}
+        )
+        truth, top = row["volume_true_mm3"], row["volume_band_hi_mm3"]
+        if truth > top:
+            margins.append(np.inf)
+            continue
+        below = np.log(ratios[0] * row["volume_band_lo_mm3"] / truth)
+        above = 0.0 if extrapolated else np.log(truth / (ratios[-1] * top))
+        margins.append(max(0.0, below, above))
+    return np.asarray(margins)
+
+
+def family_margin(frame: pd.DataFrame, features: tuple[str, ...], level: float = 0.90) -> float:
+    """The log margin that makes the leave-one-family-out intervals of ``frame``'s families
+    cover ``level`` of their fragments, every family weighted equally."""
+    margins, weights = [], []
+    for kind in sorted(frame["kind"].unique()):
+        held = frame[frame["kind"] == kind]
+        prior = fit(frame[frame["kind"] != kind], features)
+        needed = needed_margin(prior, held)
+        margins.append(needed)
+        weights.append(np.full(len(needed), 1.0 / max(len(needed), 1)))
+    margin, weight = np.concatenate(margins), np.concatenate(weights)
+    order = np.argsort(margin)
+    cumulative = np.cumsum(weight[order]) / weight.sum()
+    return float(margin[order][np.searchsorted(cumulative, level)])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -157,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--validate", type=int, default=100)
     parser.add_argument("--validate-boxes", type=int, default=60)
     parser.add_argument("--validate-precise", type=int, default=24)
+    parser.add_argument("--family-train", type=int, default=80)
+    parser.add_argument("--family-validate", type=int, default=60)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--features", default=",".join(FEATURES))
     parser.add_argument("--rows", default="", help="folder for CSV caches of the sample rows")
@@ -177,11 +225,18 @@ def main(argv: list[str] | None = None) -> int:
         jobs = [(seed, kind, rig) for seed in range(first, first + count)]
         return _cached(cache / f"{name}.csv" if cache else None, jobs, args.workers)
 
+    def families(name: str, first: int, count: int) -> list[pd.DataFrame]:
+        return [
+            part(f"{name}_{kind}", first + 1000 * index, count, kind, "varied")
+            for index, kind in enumerate(SHAPE_KINDS)
+        ]
+
     train = pd.concat(
         [
             part("train", TRAIN_SEED, args.train, None),
             part("train_boxes", BOX_TRAIN_SEED, args.boxes, "box"),
             part("train_precise", PRECISE_TRAIN_SEED, args.precise_boxes, "box", "precise"),
+            *families("family_train", FAMILY_TRAIN_SEED, args.family_train),
         ],
         ignore_index=True,
     )
@@ -192,6 +247,7 @@ def main(argv: list[str] | None = None) -> int:
             part(
                 "validate_precise", PRECISE_VALIDATE_SEED, args.validate_precise, "box", "precise"
             ),
+            *families("family", FAMILY_VALIDATE_SEED, args.family_validate),
         ],
         ignore_index=True,
     )
@@ -200,6 +256,7 @@ def main(argv: list[str] | None = None) -> int:
         "script": "benchmarks/calibrate_shape_prior.py",
         "date": datetime.date.today().isoformat(),
         "samples": "benchmarks/shape_samples.py: Voronoi cells and rocks (random orientation), "
+        "lumpy bodies, flakes, shards and concave pieces (varied rigs, 250-1000 mm), "
         "and boxes with 0-4 cut corners/edges (aligned with the cameras, 2-10 deg off aligned, "
         "or random orientation, a third each on average), 100-20000 mm3, straight tracks of "
         "0-60 mm (1 or 5 frames), make_rig rigs (boxes also precise rigs: no distortion, "
@@ -213,6 +270,8 @@ def main(argv: list[str] | None = None) -> int:
         ],
         "train_fragments": len(ok),
         "train_fragments_by_kind": {k: int(v) for k, v in _group(ok).value_counts().items()},
+        "train_family_seeds": [FAMILY_TRAIN_SEED, "+1000 per kind", args.family_train],
+        "validate_family_seeds": [FAMILY_VALIDATE_SEED, "+1000 per kind", args.family_validate],
         "validate_seeds": [VALIDATE_SEED, VALIDATE_SEED + args.validate - 1],
         "validate_box_seeds": [BOX_VALIDATE_SEED, BOX_VALIDATE_SEED + args.validate_boxes - 1],
         "validate_precise_box_seeds": [
@@ -220,13 +279,17 @@ def main(argv: list[str] | None = None) -> int:
             PRECISE_VALIDATE_SEED + args.validate_precise - 1,
         ],
     }
-    prior = fit(train, features, provenance)
+    margin = family_margin(ok, features)
+    provenance["interval_margin"] = "leave-one-family-out, every family weighted equally"
+    prior = dataclasses.replace(fit(train, features, provenance), interval_margin=margin)
     held_out = evaluate_groups(prior, check)
     in_sample = evaluate(prior, train)
     provenance["validation"] = held_out
     provenance["training_fit"] = in_sample
     write_text_atomic(args.output, prior_to_json(prior))
-    print(f"calibrated on {len(ok)} fragments ({features}); wrote {args.output}")
+    print(
+        f"calibrated on {len(ok)} fragments ({features}); margin {margin:.3f}; wrote {args.output}"
+    )
     print(f"training fit: {in_sample}")
     for name, figures in held_out.items():
         print(f"held out {name}: {figures}")
