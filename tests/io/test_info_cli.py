@@ -1,4 +1,4 @@
-"""``fragtrack info``: real Photron recordings, image folders, experiments and archives."""
+"""``fragtrack info``: real Photron recordings, image folders, experiments, archives and stores."""
 
 from __future__ import annotations
 
