@@ -52,8 +52,8 @@ def page(title: str, body: str, plotly_src: str) -> str:
 
 
 def section(title: str, *parts: str, anchor: str = "") -> str:
-    """An ``<h2>`` section of the given HTML parts."""
-    ident = f" id='{escape(anchor)}'" if anchor else ""
+    """An ``<h2>`` section of the given HTML parts (id ``section-<anchor>``)."""
+    ident = f" id='section-{escape(anchor)}'" if anchor else ""
     return f"<section{ident}>\n<h2>{escape(title)}</h2>\n" + "\n".join(parts) + "\n</section>"
 
 
