@@ -45,6 +45,8 @@ class Checked:
 
 
 Scenario = Literal["clean", "overlap", "shadow", "dust", "rotating"]
+ShapeKind = Literal["voronoi_cell", "rock", "box", "lumpy", "flake", "shard", "concave"]
+"""The generator's shape families (:data:`fragtrack.synth.shapes.SHAPE_KINDS`)."""
 
 
 @dataclass(frozen=True)
@@ -84,6 +86,8 @@ class SynthConfig(Checked):
     sphere_views: int = 1
     """Images of the 12-sphere target per camera."""
     volume_range_mm3: tuple[float, float] = (100.0, 20_000.0)
+    shape_kinds: tuple[ShapeKind, ...] = ("voronoi_cell", "rock")
+    """Families the fragments are drawn from, equally likely."""
     density_range_g_cm3: tuple[float, float] = (2.3, 2.8)
     speed_range_m_s: tuple[float, float] = (0.5, 5.0)
     clean_gap_px: float = 8.0

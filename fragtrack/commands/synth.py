@@ -10,10 +10,11 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from fragtrack.config import Scenario, SynthConfig
+from fragtrack.config import Scenario, ShapeKind, SynthConfig
 
 NAME = "synth"
 SCENARIOS = typing.get_args(Scenario)
+SHAPE_KINDS = typing.get_args(ShapeKind)
 HELP = "write synthetic experiments (frames, calibration, targets and ground truth) to OUT"
 
 
@@ -28,6 +29,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cameras", type=int, choices=(1, 2), default=defaults.cameras)
     parser.add_argument("--seed", type=int, default=defaults.seed)
     parser.add_argument("--bit-depth", type=int, choices=(8, 12, 16), default=defaults.bit_depth)
+    parser.add_argument(
+        "--shapes",
+        type=_shape_kinds,
+        default=defaults.shape_kinds,
+        help=f"comma-separated shape families, of {','.join(SHAPE_KINDS)} "
+        f"(default {','.join(defaults.shape_kinds)})",
+    )
     parser.add_argument(
         "--working-distance-mm",
         type=float,
@@ -49,6 +57,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+def _shape_kinds(text: str) -> tuple[str, ...]:
+    kinds = tuple(kind.strip() for kind in text.split(",") if kind.strip())
+    unknown = [kind for kind in kinds if kind not in SHAPE_KINDS]
+    if not kinds or unknown:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected comma-separated names of {', '.join(SHAPE_KINDS)}"
+        )
+    return kinds
+
+
 def config_from_args(args: argparse.Namespace) -> SynthConfig:
     """The :class:`SynthConfig` of the command-line arguments."""
     return dataclasses.replace(
@@ -61,6 +79,7 @@ def config_from_args(args: argparse.Namespace) -> SynthConfig:
         cameras=args.cameras,
         seed=args.seed,
         bit_depth=args.bit_depth,
+        shape_kinds=args.shapes,
         working_distance_mm=args.working_distance_mm,
         field_of_view_mm=args.field_of_view_mm,
         workers=args.workers,

@@ -26,7 +26,7 @@ from fragtrack.synth.render import CameraView, FragmentModel, ViewRender, render
 from fragtrack.synth.rig import GRAVITY_RIG_MM_S2, make_rig, working_point
 from fragtrack.synth.shading import Backdrop, Light, backdrop_irradiance, default_lights
 from fragtrack.synth.shading import make_backdrop as _make_backdrop
-from fragtrack.synth.shapes import random_shape
+from fragtrack.synth.shapes import SHAPE_KINDS, random_shape
 from fragtrack.synth.texture import make_texture
 
 BACKDROP_BEHIND_MM = 60.0
@@ -101,6 +101,11 @@ def _check_config(config: SynthConfig) -> None:
         raise InputError(f"is {config.bit_depth}", field="bit_depth", expected=str(BIT_DEPTHS))
     if not 0 <= config.noise_sigma < 0.5:
         raise InputError(f"is {config.noise_sigma}", field="noise_sigma", expected="in [0, 0.5)")
+    unknown = sorted(set(config.shape_kinds) - set(SHAPE_KINDS))
+    if not config.shape_kinds or unknown:
+        raise InputError(
+            f"is {config.shape_kinds!r}", field="shape_kinds", expected=f"some of {SHAPE_KINDS}"
+        )
     if not config.clean_gap_px >= 0:
         raise InputError(f"is {config.clean_gap_px}", field="clean_gap_px", expected="≥ 0")
 
@@ -133,7 +138,10 @@ def plan_experiment(experiment_id: str, config: SynthConfig, seed: int) -> Exper
         working_distance_mm=config.working_distance_mm,
         field_of_view_mm=config.field_of_view_mm,
     )
-    shapes = [random_shape(rng["shapes"], config.volume_range_mm3) for _ in range(config.fragments)]
+    shapes = [
+        random_shape(rng["shapes"], config.volume_range_mm3, kinds=config.shape_kinds)
+        for _ in range(config.fragments)
+    ]
     fragments = tuple(
         FragmentModel(
             fragment_id=index + 1,

@@ -14,7 +14,7 @@ polyhedron), after rescaling it to the drawn target volume.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -275,9 +275,13 @@ def sphere(radius_mm: float, *, subdivisions: int = 5) -> Shape:
 
 
 def random_shape(
-    rng: np.random.Generator, volume_range_mm3: tuple[float, float], kind: str | None = None
+    rng: np.random.Generator,
+    volume_range_mm3: tuple[float, float],
+    kind: str | None = None,
+    *,
+    kinds: Sequence[str] = RANDOM_KINDS,
 ) -> Shape:
-    """A shape of ``kind`` (one of :data:`SHAPE_KINDS`; default: a cell or a rock, equally
+    """A shape of ``kind`` (one of :data:`SHAPE_KINDS`; default: one of ``kinds``, equally
     likely), volume log-uniform in range."""
     low, high = volume_range_mm3
     if not 0 < low <= high:
@@ -286,7 +290,7 @@ def random_shape(
         )
     volume = float(np.exp(rng.uniform(np.log(low), np.log(high))))
     if kind is None:
-        kind = RANDOM_KINDS[int(rng.integers(len(RANDOM_KINDS)))]
+        kind = kinds[int(rng.integers(len(kinds)))]
     if kind == "voronoi_cell":
         return voronoi_cell(rng, volume)
     if kind == "rock":

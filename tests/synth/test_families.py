@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+import typing
+
 import numpy as np
 import pytest
 
+from fragtrack.config import ShapeKind, SynthConfig
+from fragtrack.errors import InputError
+from fragtrack.synth.experiment import plan_experiment
 from fragtrack.synth.families import FAMILY_KINDS
 from fragtrack.synth.shapes import SHAPE_KINDS, random_shape
 
@@ -64,3 +70,21 @@ def test_families_are_reproducible_by_seed() -> None:
         a = random_shape(np.random.default_rng(3), VOLUME_RANGE, kind)
         b = random_shape(np.random.default_rng(3), VOLUME_RANGE, kind)
         assert np.array_equal(a.mesh.vertices, b.mesh.vertices)
+
+
+def test_the_config_names_exactly_the_generators_families() -> None:
+    assert typing.get_args(ShapeKind) == SHAPE_KINDS
+
+
+def test_experiments_draw_from_the_configured_families() -> None:
+    config = dataclasses.replace(
+        SynthConfig(),
+        fragments=4,
+        frames=20,
+        volume_range_mm3=(200.0, 2000.0),
+        shape_kinds=("flake", "shard"),
+    )
+    plan = plan_experiment("exp-001", config, seed=4)
+    assert {fragment.shape.kind for fragment in plan.fragments} <= {"flake", "shard"}
+    with pytest.raises(InputError, match="shape_kinds"):
+        plan_experiment("exp-001", dataclasses.replace(config, shape_kinds=()), seed=4)
