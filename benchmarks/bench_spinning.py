@@ -9,7 +9,7 @@ the smoothed velocity (short local fits) and of the free-flight fit over the who
 fragments were found turning, and the time of the shape stage per fragment.
 
 Run: ``.venv/bin/python -m benchmarks.bench_spinning [--frames 300] [--fragments 2]
-[--seeds 11,12] [--distances 300,600,900] [--bit-depth 8]``.
+[--seeds 11,12] [--distances 300,600,900] [--bit-depth 8] [--shapes voronoi_cell,rock]``.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from fragtrack.commands.evaluate import evaluate_archive
 from fragtrack.config import PipelineConfig, SynthConfig
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.experiment_store import ExperimentStore
+from fragtrack.io.ground_truth import read_ground_truth
 from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from fragtrack.schema import FRAGMENTS
@@ -79,6 +80,8 @@ def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
     for result in results:
         experiment = evaluation["experiments"].get(result.experiment_id, {})
         shapes = {int(row["track_id"]): row for row in experiment.get("shape_fragments", [])}
+        truth = read_ground_truth(archive / result.experiment_id).fragments
+        kinds = dict(zip(truth["fragment_id"], truth["shape_kind"], strict=True))
         fragments = store.read_table(f"{result.experiment_id}/fragments.parquet", FRAGMENTS)
         margins = _margins(archive, store, result.experiment_id)
         shape_s = {
@@ -99,6 +102,7 @@ def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
                     "distance_mm": synth.working_distance_mm,
                     "seed": synth.seed,
                     "track_id": track_id,
+                    "shape_kind": kinds.get(shapes.get(track_id, {}).get("fragment_id"), ""),
                     **{name: row.get(name, np.nan) for name in COLUMNS},
                     "rigid_margin": margins.get(track_id, np.nan),
                     "method": mine["method"].iloc[0] if len(mine) else "",
@@ -129,6 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--distances", default="300,600,900")
     parser.add_argument("--bit-depth", type=int, default=8, choices=(8, 12, 16))
     parser.add_argument("--scenarios", default="rotating,clean")
+    parser.add_argument(
+        "--shapes", default="voronoi_cell,rock", help="comma-separated shape families"
+    )
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     tables = []
@@ -146,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
                     scenario=scenario,
                     seed=seed,
                     bit_depth=args.bit_depth,
+                    shape_kinds=tuple(args.shapes.split(",")),
                     working_distance_mm=distance,
                     field_of_view_mm=120.0 * distance / 300.0,
                     board_views=6,
@@ -174,6 +182,15 @@ def main(argv: list[str] | None = None) -> int:
             f"{group.shape_s.median():.1f} s per fragment; turning test margin "
             f"{group.rigid_margin.min():+.3f} to {group.rigid_margin.max():+.3f} "
             f"({int((group.rigid_margin < 0).sum())} turning)"
+        )
+    for (scenario, kind), group in table.groupby(["scenario", "shape_kind"]):
+        print(
+            f"{scenario} {kind}: {len(group)} fragments; bound holds "
+            f"{group.bound_holds.mean():.2f}; 90 % interval holds "
+            f"{group.interval_holds.mean():.2f}; volume |error| median "
+            f"{group.volume_error_pct.abs().median():.1f} %; free-flight velocity "
+            f"{group.flight_velocity_error_pct.median():.3f} %; methods "
+            f"{dict(group.method.value_counts())}"
         )
     print(f"\nload before {load:.2f}; {time.perf_counter() - started:.0f} s in all")
     return 0
