@@ -13,6 +13,7 @@ import pytest
 import trimesh
 
 from fragtrack import cli
+from fragtrack.io.glb import accessor_array, read_glb
 from fragtrack.io.meshes import read_mesh_glb
 from fragtrack.io.store import ArtifactStore
 from tests.exports.small_store import EXPERIMENT
@@ -99,3 +100,37 @@ def test_store_glbs_pass_the_khronos_validator_and_the_scene_is_animated(small_s
         assert report["issues"]["numWarnings"] == 0, report["issues"]
     assert reports[0]["info"]["animationCount"] == 1
     assert reports[0]["info"]["drawCallCount"] == 2
+
+
+def test_scene_puts_each_fragment_where_it_truly_is_in_every_frame(small_store: Path) -> None:
+    """The scene's meshes, taken back to the rig frame, stand on the true centres of mass at
+    every keyframe of their animation (within the two-view hull's centroid offset)."""
+    document, binary = read_glb((small_store / EXPERIMENT / "scene.glb").read_bytes())
+    rig_from_gltf = np.array(document["asset"]["extras"]["rig_from_gltf"]).reshape(4, 4)
+    extras = document["scenes"][0]["extras"]
+    first, rate = extras["first_frame"], extras["animation_frames_per_second"]
+    truth_dir = small_store.parent / "archive" / EXPERIMENT / "ground_truth"
+    poses = pd.read_parquet(truth_dir / "poses.parquet")
+    sizes = pd.read_parquet(truth_dir / "fragments.parquet").set_index("fragment_id")
+    (animation,) = document["animations"]
+    checked = 0
+    for channel in animation["channels"]:
+        node = document["nodes"][channel["target"]["node"]]
+        primitive = document["meshes"][node["mesh"]]["primitives"][0]
+        vertices = accessor_array(document, binary, primitive["attributes"]["POSITION"])
+        faces = accessor_array(document, binary, primitive["indices"]).reshape(-1, 3)
+        sampler = animation["samplers"][channel["sampler"]]
+        times = accessor_array(document, binary, sampler["input"])
+        translations = accessor_array(document, binary, sampler["output"])
+        for time, translation in zip(times, translations, strict=True):
+            frame = first + round(float(time) * rate)
+            world = np.asarray(vertices, float) + translation
+            rig = world @ rig_from_gltf[:3, :3].T + rig_from_gltf[:3, 3]
+            centre = trimesh.Trimesh(rig, faces, process=False).center_mass
+            at = poses[poses["frame"] == frame]
+            distance = np.linalg.norm(at[["tx_mm", "ty_mm", "tz_mm"]].to_numpy() - centre, axis=1)
+            nearest = int(np.argmin(distance))
+            size = sizes.loc[int(at["fragment_id"].iloc[nearest]), "equivalent_diameter_mm"]
+            assert distance[nearest] < 0.05 * size, (node["name"], frame, distance)
+            checked += 1
+    assert checked == 2 * 8
