@@ -6,19 +6,21 @@ state of that name: one failing experiment never fails the archive, but the run 
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
 from prefect import flow
+from prefect.runtime import flow_run
 from prefect.states import Completed, State
 
 from flows.experiment import pipeline_config
 from flows.fanout import child_flow_runner, notify
 from fragtrack.errors import ArchiveError
 from fragtrack.io.store import ArtifactStore
-from fragtrack.steps.archive import archive_jobs, run_archive, summary
+from fragtrack.steps.archive import archive_jobs, run_archive, summary, write_report
 from fragtrack.steps.experiment import ExperimentJob, ExperimentResult
-from tasks.artifacts import Progress, artifact_key, publish_table
+from tasks.artifacts import Progress, artifact_key, publish_report, publish_table
 
 
 def archive_path(archive_url: str) -> Path:
@@ -65,6 +67,9 @@ def run_jobs(
         notify(result)
     outcome = summary(archive, store.url, [*results, *refused])
     publish_table(artifact_key(name, "experiments"), outcome["results"], description)
+    report = write_report(store, outcome)
+    if report is not None:
+        publish_report(store, report, artifact_key(name, "report"), f"HTML report: {description}")
     if outcome["completed"] == outcome["experiments"]:
         return Completed(data=outcome)
     message = (
@@ -74,7 +79,14 @@ def run_jobs(
     return Completed(name="Partial", message=message, data=outcome)
 
 
-@flow(name="fragtrack-archive")
+def archive_run_name() -> str:
+    """``archive-<folder>-<UTC date and time>``: which archive and when, in the run list."""
+    url = str(flow_run.parameters.get("archive_url", "")).rstrip("/")
+    folder = url.rsplit("/", 1)[-1] or "archive"
+    return f"archive-{folder}-{time.strftime('%Y-%m-%dT%H-%M-%SZ', time.gmtime())}"
+
+
+@flow(name="fragtrack-archive", flow_run_name=archive_run_name)
 def archive_flow(
     archive_url: str,
     store_url: str,

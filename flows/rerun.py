@@ -8,9 +8,11 @@ worker is not rerun by default (it may belong to a live run); pass ``include_unf
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 from prefect import flow
+from prefect.runtime import flow_run
 from prefect.states import State
 
 from flows.archive import run_jobs
@@ -18,7 +20,14 @@ from fragtrack.io.store import ArtifactStore
 from fragtrack.steps.archive import rerun_jobs
 
 
-@flow(name="fragtrack-rerun")
+def rerun_run_name() -> str:
+    """``rerun-<store folder>-<UTC date and time>``: which store and when, in the run list."""
+    store = str(flow_run.parameters.get("store_url", "")).rstrip("/")
+    name = store.rsplit("/", 1)[-1] or "store"
+    return f"rerun-{name}-{time.strftime('%Y-%m-%dT%H-%M-%SZ', time.gmtime())}"
+
+
+@flow(name="fragtrack-rerun", flow_run_name=rerun_run_name)
 def rerun_flow(
     store_url: str,
     storage_options: dict[str, Any] | None = None,

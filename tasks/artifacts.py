@@ -7,15 +7,18 @@ run adds a version under the same key, which the UI's Artifacts page lists.
 
 from __future__ import annotations
 
+import base64
 import math
 import re
 import time
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 from uuid import UUID
 
 import pandas as pd
 from prefect.artifacts import (
+    create_link_artifact,
     create_markdown_artifact,
     create_progress_artifact,
     create_table_artifact,
@@ -25,6 +28,7 @@ from prefect.artifacts import (
 from fragtrack.io.experiment_store import ExperimentStore
 from fragtrack.io.manifest import Manifest, read_manifest
 from fragtrack.io.store import ArtifactStore
+from fragtrack.report.thumbnails import key_plots
 from fragtrack.schema import FRAGMENTS
 from fragtrack.steps.experiment import ExperimentResult
 
@@ -206,9 +210,33 @@ def fragments_table(fragments: pd.DataFrame) -> list[dict[str, Any]]:
     return [{header(name): row[name] for name in names} for row in rows]
 
 
+def store_link(store: ArtifactStore, key: str) -> str:
+    """A URL of ``key`` a person can open: ``file://`` for a local store, else the store's."""
+    if store.local:
+        return Path(store.path(key)).resolve().as_uri()
+    return store.url_of(key)
+
+
+def publish_report(store: ArtifactStore, key: str, artifact: str, description: str) -> UUID:
+    """A link artifact to the HTML report at store key ``key``."""
+    return create_link_artifact(
+        link=store_link(store, key), link_text=key, key=artifact, description=description
+    )
+
+
+def plots_markdown(title: str, plots: Mapping[str, bytes]) -> str:
+    """Markdown showing PNG ``plots`` inline (data URIs: the store need not be served)."""
+    lines = [f"# {title}", ""]
+    for name, png in plots.items():
+        data = base64.b64encode(png).decode("ascii")
+        lines += [f"## {name}", "", f"![{name}](data:image/png;base64,{data})", ""]
+    return "\n".join(lines)
+
+
 def publish_experiment(store: ArtifactStore, result: ExperimentResult) -> dict[str, UUID]:
     """The markdown summary of an experiment run and, when this run exported them, its
-    fragments (a failed run never republishes an older run's table as its own)."""
+    fragments, the link to its HTML report and its key plots (a failed run never
+    republishes an older run's results as its own)."""
     manifest = read_manifest(store, result.experiment_id)
     published = {
         "summary": publish_markdown(
@@ -224,4 +252,18 @@ def publish_experiment(store: ArtifactStore, result: ExperimentResult) -> dict[s
             key=artifact_key("fragments", result.experiment_id),
             description=f"fragments of {result.experiment_id} ({manifest.status})",
         )
+        report = f"{result.experiment_id}/report.html"
+        if store.exists(report):
+            published["report"] = publish_report(
+                store,
+                report,
+                artifact_key("report", result.experiment_id),
+                f"HTML report of {result.experiment_id} (opens offline from the store)",
+            )
+        if len(fragments):
+            published["plots"] = publish_markdown(
+                artifact_key("plots", result.experiment_id),
+                plots_markdown(f"Key plots of {result.experiment_id}", key_plots(fragments)),
+                f"cumulative mass and launch speed against mass of {result.experiment_id}",
+            )
     return published
