@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 
 from fragtrack.commands.outcome import exit_code, result_lines, run_here
-from fragtrack.commands.prefect_run import call_flow
+from fragtrack.commands.prefect_run import call_flow, quiet_run_logs, run_guarded
 from fragtrack.config import PipelineConfig
 from fragtrack.io.store import ArtifactStore
 from fragtrack.steps.archive import rerun_jobs
@@ -49,9 +49,16 @@ def run(args: argparse.Namespace) -> int:
         store, failed_only=args.failed, include_unfinished=args.include_unfinished
     )
     if args.in_process or not jobs:
-        outcome = run_here(jobs, unknown, store, PipelineConfig(), archive=None, quiet=args.quiet)
+        outcome = run_guarded(
+            lambda: run_here(
+                jobs, unknown, store, PipelineConfig(), archive=None, quiet=args.quiet
+            ),
+            store=store.url,
+        )
     else:
         from flows.rerun import rerun_flow  # Prefect only where a command runs on it
+
+        quiet_run_logs(verbose=getattr(args, "verbose", False))
 
         state = call_flow(
             lambda: rerun_flow(
@@ -59,7 +66,8 @@ def run(args: argparse.Namespace) -> int:
                 failed_only=args.failed,
                 include_unfinished=args.include_unfinished,
                 return_state=True,
-            )
+            ),
+            store=str(args.store),
         )
         outcome = state.result()
     for line in result_lines(outcome):

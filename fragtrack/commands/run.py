@@ -18,7 +18,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from fragtrack.commands.outcome import exit_code, result_lines, run_here
-from fragtrack.commands.prefect_run import call_flow
+from fragtrack.commands.prefect_run import call_flow, quiet_run_logs, run_guarded
 from fragtrack.config import PipelineConfig, config_to_dict, load_config
 from fragtrack.errors import InputError
 from fragtrack.io.store import ArtifactStore
@@ -83,8 +83,17 @@ def run(args: argparse.Namespace) -> int:
     if len(fresh) == len(jobs) and not refused:  # nothing to do: no server, no flow
         outcome = summary(str(args.archive), store.url, list(fresh.values()))
     elif args.in_process:
-        outcome = run_here(
-            jobs, refused, store, settings, archive=str(args.archive), quiet=args.quiet, fresh=fresh
+        outcome = run_guarded(
+            lambda: run_here(
+                jobs,
+                refused,
+                store,
+                settings,
+                archive=str(args.archive),
+                quiet=args.quiet,
+                fresh=fresh,
+            ),
+            store=store.url,
         )
     else:
         outcome = _on_prefect(args, settings, len(jobs) + len(refused))
@@ -96,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
 def _on_prefect(args: argparse.Namespace, settings: PipelineConfig, total: int) -> dict:
     from flows.archive import archive_flow  # Prefect only where a command runs on it
     from flows.fanout import experiment_listener
+
+    quiet_run_logs(verbose=getattr(args, "verbose", False))
 
     with (
         tqdm(
@@ -110,6 +121,7 @@ def _on_prefect(args: argparse.Namespace, settings: PipelineConfig, total: int) 
                 config=config_to_dict(settings),
                 max_concurrent=args.max_concurrent,
                 return_state=True,
-            )
+            ),
+            store=str(args.store),
         )
     return state.result()

@@ -28,6 +28,7 @@ from fragtrack.io.experiment_store import Outputs
 from fragtrack.io.frames import FrameSource
 from fragtrack.io.manifest import DigestMode, digest_frame_source, digest_value
 from fragtrack.io.maskrcnn_weights import file_digest, read_weights
+from fragtrack.lifeline import end_with_parent
 from fragtrack.schema import DETECTIONS, empty
 from fragtrack.segmentation import BackgroundModel, build_background, segment_frames
 from fragtrack.steps.declared import Step, StepContext, WorkUnit
@@ -321,7 +322,12 @@ def _pool(processes: int) -> ProcessPoolExecutor:
             # spawn, not fork: the flow runs threads (a forked child of a threaded process
             # may inherit a held lock)
             context = multiprocessing.get_context("spawn")
-            _POOL = ProcessPoolExecutor(max_workers=processes, mp_context=context)
+            _POOL = ProcessPoolExecutor(
+                max_workers=processes,
+                mp_context=context,
+                initializer=end_with_parent,  # a killed run leaves no worker behind
+                initargs=(os.getpid(),),
+            )
         return _POOL
 
 

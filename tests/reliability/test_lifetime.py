@@ -1,0 +1,119 @@
+"""A run ends, whatever happens to it: a Prefect server lost mid-run ends the command within
+60 s with a message and exit code 4; a killed run (SIGTERM, SIGINT, SIGKILL), in this process
+or on Prefect, leaves no process behind after 10 s; the next run reuses every finished step."""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from fragtrack.commands.prefect_run import EXIT_API_LOST
+from tests.reliability.processes import (
+    descendants,
+    fragtrack_env,
+    kill_all,
+    kill_group,
+    prefect_server,
+    small_archive,
+    start_fragtrack,
+    wait_for_children,
+    wait_gone,
+)
+
+pytestmark = pytest.mark.slow
+
+POOL = "multiprocessing.spawn"
+SERVER = "fragtrack.commands.prefect_server"
+
+
+@pytest.fixture(scope="module")
+def archive(tmp_path_factory) -> Path:
+    return small_archive(tmp_path_factory.mktemp("lifetime") / "archive", experiments=2)
+
+
+def _finished_entries(store: Path) -> dict[str, bytes]:
+    """The manifest entries of completed units, by path, as bytes."""
+    entries = {}
+    for path in store.glob("*/manifest/**/*.json"):
+        if json.loads(path.read_bytes()).get("status") == "completed":
+            entries[str(path.relative_to(store))] = path.read_bytes()
+    return entries
+
+
+def _kill_and_check(process, sig: int, wanted: tuple[str, ...]) -> None:
+    children = wait_for_children(process, wanted, timeout_s=180)
+    process.send_signal(sig)
+    try:
+        process.wait(timeout=10)
+    except Exception:
+        process.kill()
+        raise
+    children += [c for c in descendants(process.pid) if c not in children]
+    left = wait_gone(children, timeout_s=10)
+    kill_all(children)
+    assert not left, f"left behind 10 s after {signal.Signals(sig).name}: {left}"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
+def test_killed_run_in_process_leaves_no_process(archive, tmp_path, sig):
+    env = fragtrack_env(tmp_path / "home")
+    args = ["run", str(archive), "--store", str(tmp_path / "store"), "--in-process", "--quiet"]
+    process = start_fragtrack(args, env, tmp_path / "run")
+    _kill_and_check(process, sig, (POOL,))
+    if sig != signal.SIGKILL:  # a handled signal says what happened and how to go on
+        assert process.returncode == 128 + sig
+        err = (tmp_path / "run.err").read_text()
+        assert f"stopped by {signal.Signals(sig).name}" in err and "run the command again" in err
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_killed_prefect_run_leaves_no_server_and_no_pool(archive, tmp_path, sig):
+    env = fragtrack_env(tmp_path / "home")  # no PREFECT_API_URL: its own temporary server
+    args = ["run", str(archive), "--store", str(tmp_path / "store"), "--quiet"]
+    process = start_fragtrack(args, env, tmp_path / "run")
+    _kill_and_check(process, sig, (SERVER, POOL))
+
+
+def test_lost_server_ends_the_run_and_the_next_run_reuses_finished_steps(archive, tmp_path):
+    store = tmp_path / "store"
+    with prefect_server(tmp_path / "server-home") as (api, server):
+        env = fragtrack_env(tmp_path / "home", api_url=api)
+        args = ["run", str(archive), "--store", str(store), "--quiet"]
+        process = start_fragtrack(args, env, tmp_path / "run")
+        children = wait_for_children(process, (POOL,), timeout_s=180)
+        deadline = time.monotonic() + 120
+        while not _finished_entries(store) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert process.poll() is None, "the run ended before the server was stopped"
+        kill_group(server)
+        lost = time.monotonic()
+        try:
+            process.wait(timeout=60)
+        except Exception:
+            process.kill()
+            raise
+        took = time.monotonic() - lost
+    left = wait_gone(children, timeout_s=10)
+    kill_all(children)
+    err = (tmp_path / "run.err").read_text()
+    assert process.returncode == EXIT_API_LOST, err[-2000:]
+    assert took <= 60
+    assert "has not answered" in err and "run the command again" in err
+    assert "Traceback" not in err
+    assert not left, f"left behind: {left}"
+
+    finished = _finished_entries(store)
+    assert finished
+    again = start_fragtrack(
+        ["run", str(archive), "--store", str(store), "--in-process", "--quiet"],
+        fragtrack_env(tmp_path / "home"),
+        tmp_path / "again",
+    )
+    assert again.wait(timeout=300) == 0, (tmp_path / "again.err").read_text()[-2000:]
+    after = _finished_entries(store)
+    redone = [key for key, data in finished.items() if after.get(key) != data]
+    assert not redone, f"finished steps redone: {redone}"
