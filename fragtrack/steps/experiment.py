@@ -40,8 +40,9 @@ from fragtrack.io.manifest import (
     write_manifest_snapshot,
 )
 from fragtrack.io.store import ArtifactStore
+from fragtrack.io.writer_lock import ExperimentLockedError, experiment_lock
 from fragtrack.steps.declared import Step, WorkUnit
-from fragtrack.steps.execute import Executor, Outcome
+from fragtrack.steps.execute import Executor, Outcome, error_text
 from fragtrack.steps.export import EXPORT
 from fragtrack.steps.opened import open_for_step
 from fragtrack.steps.segment import BACKGROUND, SEGMENT, background_units, chunk_units
@@ -179,11 +180,26 @@ def run_experiment(
     """Run every step of one experiment with ``executor``; never raises for a failure of the
     experiment's own (bad input, a failed step): that is the result's status and error.
 
+    One run writes an experiment at a time (:mod:`fragtrack.io.writer_lock`): while another
+    live run holds it, this one is refused (``failed``, the other run named; its manifest is
+    not touched).
+
     Returns
     -------
     ExperimentResult
         ``completed``, ``partial`` (fragments failed, the rest is stored) or ``failed``.
     """
+    try:
+        with experiment_lock(store, job.experiment_id):
+            return _run_locked(job, store, settings, executor)
+    except ExperimentLockedError as exc:  # the other run's manifest is left as it is
+        return ExperimentResult(job.experiment_id, job.folder, "failed", error=error_text(exc))
+
+
+def _run_locked(
+    job: ExperimentJob, store: ArtifactStore, settings: PipelineConfig, executor: Executor
+) -> ExperimentResult:
+    """:func:`run_experiment` while this run holds the experiment's writer lock."""
     experiment_id, folder = job.experiment_id, job.folder
     try:
         key, digests = run_key(folder, settings)
