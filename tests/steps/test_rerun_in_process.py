@@ -124,7 +124,7 @@ def test_deleting_any_output_reruns_exactly_its_unit(
     kinds = {}  # one output of each kind: the key with its numbers taken out
     for key in sorted(producers):
         kinds.setdefault("".join(c for c in key if not c.isdigit()), key)
-    assert len(kinds) == 14, sorted(kinds)  # every kind of output a run writes
+    assert len(kinds) == 16, sorted(kinds)  # every kind of output a run writes
     for key in kinds.values():
         before = _ended(store)
         store.delete(key)
@@ -176,6 +176,8 @@ def test_an_id_that_cannot_name_a_folder_fails_its_experiment_alone(
     assert f"{EXPERIMENT}: completed" in out
     assert "bad-one: failed" in out and "field 'id'" in out
     assert sorted(p.name for p in store.iterdir() if not p.name.startswith(".")) == [
+        "_archive",  # the archive's report
+        "_assets",  # the reports' plotly script
         "bad-one",
         EXPERIMENT,
     ]
