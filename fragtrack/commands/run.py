@@ -36,7 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--in-process", action="store_true", help="run without Prefect, in this process"
     )
-    parser.add_argument("--max-concurrent", type=int, help="experiments at once (Prefect)")
+    parser.add_argument(
+        "--max-concurrent", type=positive_int, help="experiments at once (Prefect), at least 1"
+    )
     parser.add_argument(
         "--maskrcnn",
         type=Path,
@@ -44,6 +46,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="segment with the Mask R-CNN of this weights file (`fragtrack train-maskrcnn`)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def positive_int(text: str) -> int:
+    """An argparse type: an integer of at least 1 (else a usage error, exit code 2)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"is {value}; expected at least 1")
+    return value
 
 
 def settings_of(args: argparse.Namespace) -> PipelineConfig:

@@ -145,7 +145,8 @@ class FrameSource(ABC):
         Raises
         ------
         FrameReadError
-            Naming the file and the frame when it is outside the recording or cannot be read.
+            Naming the file and the frame when it is outside the recording, cannot be read,
+            or holds values above :attr:`bit_depth`.
         """
         image = self._read_index(self._index(frame))
         if image.shape != (self.height, self.width) or image.dtype != self.dtype:
@@ -155,7 +156,23 @@ class FrameSource(ABC):
                 field="frame",
                 expected=f"{self.width}x{self.height} {self.dtype} like the first frame",
             )
+        self._check_values(frame, image)
         return image
+
+    def _check_values(self, frame: int, image: np.ndarray) -> None:
+        """Refuse a frame with values above the declared bit depth: a corrupt frame or a wrong
+        ``bit_depth``, whose pixels would move detections (a segmentation skips it)."""
+        limit = (1 << self.bit_depth) - 1
+        if self.bit_depth >= 8 * self.dtype.itemsize or int(image.max()) <= limit:
+            return
+        count = int(np.count_nonzero(image > limit))
+        raise FrameReadError(
+            f"frame {frame} holds the value {int(image.max())}, more than {self.bit_depth} bits "
+            f"({count} pixels above {limit})",
+            path=self.frame_path(frame),
+            field="bit_depth",
+            expected=f"values below {limit + 1}, or a larger bit_depth",
+        )
 
     def frame_path(self, frame: int) -> Path:
         """The file that holds ``frame`` (the source's path unless frames are single files)."""

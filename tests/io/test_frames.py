@@ -200,8 +200,9 @@ def test_image_folder_8_and_16_bit_png_and_tiff(tmp_path: Path) -> None:
         for index in (3, 0, 2, 1):
             np.testing.assert_array_equal(source.read(20 + index), images[index])
         renumbered = open_frame_source(folder, first_frame=0, bit_depth=bits - 2)
-        np.testing.assert_array_equal(renumbered.read(0), images[0])
         assert renumbered.bit_depth == bits - 2
+        with pytest.raises(FrameReadError, match=r"field 'bit_depth'.*more than \d+ bits"):
+            renumbered.read(0)  # values of more bits than declared
 
 
 def test_colour_frames_become_grey(tmp_path: Path) -> None:
