@@ -13,6 +13,8 @@ Prints a markdown block (date, machine, load, command, timings, report sizes) fo
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import os
 import platform
 import statistics
@@ -51,10 +53,12 @@ def main(argv: list[str] | None = None) -> int:
         archive, store_dir = root / "archive", root / "store"
         synth = ["synth", str(archive), "--experiments", "1", "--fragments", str(args.fragments)]
         synth += ["--frames", str(args.frames), "--size", str(args.size), "--seed", str(args.seed)]
-        if cli.main([*synth, "--quiet"]) != 0:
-            raise SystemExit("synth failed")
-        if cli.main(["run", str(archive), "--store", str(store_dir), "--in-process", "--quiet"]):
-            raise SystemExit("run failed")
+        with contextlib.redirect_stdout(io.StringIO()):
+            if cli.main([*synth, "--quiet"]) != 0:
+                raise SystemExit("synth failed")
+            run = ["run", str(archive), "--store", str(store_dir), "--in-process", "--quiet"]
+            if cli.main(run) != 0:
+                raise SystemExit("run failed")
         store = ArtifactStore(str(store_dir))
         outputs = ExperimentStore(store, "exp-000")
         experiment = open_experiment(archive / "exp-000")
