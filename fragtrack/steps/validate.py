@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from fragtrack.errors import ArchiveError
+from fragtrack.errors import ArchiveError, StoreError
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.experiment_store import Outputs
+from fragtrack.io.store import check_experiment_id
 from fragtrack.steps.declared import Step, StepContext
 
 
@@ -19,9 +20,14 @@ def validate_action(context: StepContext) -> Outputs:
     """
     experiment = open_experiment(context.experiment_dir)
     if experiment.experiment_id != context.outputs.experiment_id:
+        try:  # why the id could not name the experiment's store folder, if that is why
+            check_experiment_id(experiment.experiment_id)
+            reason = ""
+        except StoreError as exc:
+            reason = f" ({exc})"
         raise ArchiveError(
             f"has id {experiment.experiment_id!r} but the run files it as "
-            f"{context.outputs.experiment_id!r}",
+            f"{context.outputs.experiment_id!r}{reason}",
             path=experiment.yaml_path,
             field="id",
         )
