@@ -216,7 +216,7 @@ def digest_path(path: str | os.PathLike[str], *, mode: DigestMode = "stat") -> s
         names = [p.relative_to(root).as_posix() for p in files]
     try:
         for name, file in zip(names, files, strict=True):
-            h.update(name.encode() + b"\0")
+            h.update(os.fsencode(name) + b"\0")  # a name that is not UTF-8 too
             _file_digest(file, mode, h)
     except OSError as exc:
         raise StoreError(f"{root}: cannot digest: {exc}") from exc
