@@ -188,7 +188,7 @@ def test_sfm_centres_replace_the_silhouette_point_inside_the_registered_range() 
     centres = np.column_stack([frames + 0.5, np.array([0.1, 0.3, 0.5]), np.full(3, 300.0)])
     result = RotatingResult(
         trimesh.creation.icosphere(), "cam0", 2, frames, centres, np.tile(np.eye(3), (3, 1, 1)),
-        100.0, 1.0, 0.1, 1.0, 6, 0, 0.2, 3,
+        None, 100.0, 1.0, 0.1, 1.0, 6, 0, 0.2, 3,
     )  # fmt: skip
     out = sfm_centre_rows(pd.DataFrame(rows), result)
     inside = out["frame"].between(2, 6)

@@ -25,6 +25,7 @@ position of the reference frame.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -40,8 +41,11 @@ from fragtrack.schema import TRACKS, conform
 from fragtrack.shape.hull import HullResult
 from fragtrack.shape.rotating.carving import carve, point_support
 from fragtrack.shape.rotating.sfm import SfmPoses, pinhole_crop, solve_poses
+from fragtrack.shape.rotating.spin import SpinEstimate, estimate_spin
 from fragtrack.shape.volume import VolumeEstimate, fragment_properties
 from fragtrack.tracking.motion import CENTRE, SOURCE_SFM, SOURCE_SILHOUETTE, kinetic_energy_j
+
+log = logging.getLogger(__name__)
 
 ReadFrame = Callable[[str, int], np.ndarray]
 """``read_frame(camera_id, frame)``: the frame's image in its recorded bit depth."""
@@ -65,8 +69,11 @@ class RotatingResult:
         The mesh's centre of mass in each registered frame (rig frame).
     rig_from_object : (N, 3, 3) ndarray
         The fragment's orientation per registered frame (object axes = the mesh's axes).
+    spin : SpinEstimate or None
+        Rate and axis of the constant angular velocity fitted to the orientations, with their
+        uncertainties (None where the registered frames are too far apart to unwrap).
     spin_rad_s : float
-        Median rotation rate between consecutive registered frames.
+        ``spin``'s rate (NaN without it).
     scale_mm : float
         Millimetres per SfM model unit.
     scale_residual_mm : float
@@ -89,6 +96,7 @@ class RotatingResult:
     frames: np.ndarray
     centres_rig_mm: np.ndarray
     rig_from_object: np.ndarray
+    spin: SpinEstimate | None
     spin_rad_s: float
     scale_mm: float
     scale_residual_mm: float
@@ -176,13 +184,12 @@ def scale_from_track(poses: SfmPoses, track_cam_mm: np.ndarray) -> tuple[float, 
     return scale, point, float(np.sqrt(np.mean(misfit**2)))
 
 
-def _spin_rate(rotations: np.ndarray, frames: np.ndarray, fps: float) -> float:
-    rates = []
-    for k in range(len(frames) - 1):
-        relative = rotations[k + 1] @ rotations[k].T
-        angle = np.arccos(np.clip((np.trace(relative) - 1.0) / 2.0, -1.0, 1.0))
-        rates.append(angle * fps / float(frames[k + 1] - frames[k]))
-    return float(np.median(rates)) if rates else float("nan")
+def _spin(rotations: np.ndarray, frames: np.ndarray, fps: float) -> SpinEstimate | None:
+    try:
+        return estimate_spin(rotations, np.asarray(frames, dtype=np.float64) / fps)
+    except (GeometryError, InputError) as exc:
+        log.warning("no spin from the SfM poses: %s", exc)
+        return None
 
 
 def _usable_frames(
@@ -398,6 +405,7 @@ def _reconstruct_in(
     rig_from_object = np.einsum("nij,kj->nik", rig_from_model, rig_from_model[0])
     depth = float(np.median(track_cam[:, 2]))
     band = float(mesh.area) * pixel_band_px * depth / camera.fx
+    spin = _spin(rig_from_object, poses.frames, fps)
     return RotatingResult(
         mesh=placed,
         camera_id=camera_id,
@@ -405,7 +413,8 @@ def _reconstruct_in(
         frames=poses.frames,
         centres_rig_mm=centres_rig,
         rig_from_object=rig_from_object,
-        spin_rad_s=_spin_rate(rig_from_object, poses.frames, fps),
+        spin=spin,
+        spin_rad_s=spin.rate_rad_s if spin is not None else float("nan"),
         scale_mm=scale,
         scale_residual_mm=residual,
         band_mm3=band,
