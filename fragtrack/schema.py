@@ -363,9 +363,24 @@ FRAGMENTS = TableSchema(
         ),
         ("flight_residual_mm", "float64", "RMS of the centres about the free-flight fit"),
         ("mesh_file", "string", "meshes/<track_id>.glb (metres); empty without hull"),
-        ("spin_rad_s", "float64", "rotation rate from the SfM poses (sfm only; NaN otherwise)"),
+        (
+            "spin_rad_s",
+            "float64",
+            "rate of the constant angular velocity fitted to the SfM orientations (sfm only; "
+            "NaN otherwise)",
+        ),
+        ("spin_sigma_rad_s", "float64", "standard uncertainty of spin_rad_s"),
+        ("spin_axis_x", "float64", "unit vector of the spin axis, rig frame (right-handed turn)"),
+        ("spin_axis_y", "float64", "as spin_axis_x"),
+        ("spin_axis_z", "float64", "as spin_axis_x"),
+        (
+            "spin_axis_sigma_deg",
+            "float64",
+            "standard uncertainty of the spin axis: RMS angle between fitted and true axis",
+        ),
     ),
-    version=4,  # 2: spin_rad_s, the sfm method; 3: the free-flight launch; 4: uncertainties
+    version=5,  # 2: spin_rad_s, the sfm method; 3: the free-flight launch; 4: uncertainties;
+    # 5: the spin's axis and uncertainties
 )
 
 ALL_SCHEMAS: dict[str, TableSchema] = {

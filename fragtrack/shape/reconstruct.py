@@ -39,6 +39,7 @@ from fragtrack.schema import FRAGMENTS
 from fragtrack.segmentation.contours import contour_from_flat
 from fragtrack.shape.hull import HullResult, fragment_hull
 from fragtrack.shape.prior import ShapePrior
+from fragtrack.shape.rotating.spin import spin_columns
 from fragtrack.shape.volume import estimate_volume, fragment_properties
 from fragtrack.tracking.motion import kinetic_energy_j
 
@@ -256,7 +257,7 @@ def reconstruct_fragment(
         else float("nan")
     )
     row["mesh_file"] = f"meshes/{int(track_id)}.glb" if hull.ok else ""
-    row["spin_rad_s"] = float("nan")
+    row.update(spin_columns(None))
     return row, (hull.mesh if hull.ok else None)
 
 

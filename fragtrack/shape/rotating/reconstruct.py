@@ -41,7 +41,7 @@ from fragtrack.schema import TRACKS, conform
 from fragtrack.shape.hull import HullResult
 from fragtrack.shape.rotating.carving import carve, point_support
 from fragtrack.shape.rotating.sfm import SfmPoses, pinhole_crop, solve_poses
-from fragtrack.shape.rotating.spin import SpinEstimate, estimate_spin
+from fragtrack.shape.rotating.spin import SpinEstimate, estimate_spin, spin_columns
 from fragtrack.shape.volume import VolumeEstimate, fragment_properties
 from fragtrack.tracking.motion import CENTRE, SOURCE_SFM, SOURCE_SILHOUETTE, kinetic_energy_j
 
@@ -515,5 +515,5 @@ def rotating_row(
     finite = np.isfinite(mass) and np.isfinite(speed_mm_s)
     row["kinetic_energy_j"] = float(kinetic_energy_j(mass, speed_mm_s)) if finite else np.nan
     row["mesh_file"] = f"meshes/{int(track_id)}.glb"
-    row["spin_rad_s"] = result.spin_rad_s
+    row.update(spin_columns(result.spin))
     return row

@@ -133,3 +133,32 @@ def estimate_spin(rotations: np.ndarray, t_s: np.ndarray) -> SpinEstimate:
         residual_rad=float(np.sqrt(np.mean(np.sum(fit.fun.reshape(-1, 3) ** 2, axis=1)))),
         frames=len(t),
     )
+
+
+SPIN_COLUMNS = (
+    "spin_rad_s",
+    "spin_sigma_rad_s",
+    "spin_axis_x",
+    "spin_axis_y",
+    "spin_axis_z",
+    "spin_axis_sigma_deg",
+)
+"""The FRAGMENTS columns of a spin estimate."""
+
+
+def spin_columns(spin: SpinEstimate | None) -> dict[str, float]:
+    """The :data:`SPIN_COLUMNS` values of ``spin`` (all NaN without one)."""
+    if spin is None:
+        return dict.fromkeys(SPIN_COLUMNS, float("nan"))
+    return dict(
+        zip(
+            SPIN_COLUMNS,
+            (
+                spin.rate_rad_s,
+                spin.rate_sigma_rad_s,
+                *(float(v) for v in spin.axis),
+                spin.axis_sigma_deg,
+            ),
+            strict=True,
+        )
+    )
