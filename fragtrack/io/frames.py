@@ -258,6 +258,17 @@ def to_grey(image: np.ndarray, *, rgb: bool) -> np.ndarray:
     raise ValueError(f"image of shape {image.shape} is not a grey or colour image")
 
 
+def _decode(path: Path) -> np.ndarray | None:
+    """OpenCV's decoding of ``path``; from its bytes when the name is not UTF-8 (OpenCV
+    crashes on such a name)."""
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError:
+        data = np.frombuffer(Path(path).read_bytes(), dtype=np.uint8)
+        return cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+
+
 def read_image_file(path: Path) -> np.ndarray:
     """Decode one PNG/TIFF file as a grey (H, W) uint8 or uint16 array.
 
@@ -267,7 +278,7 @@ def read_image_file(path: Path) -> np.ndarray:
         Naming ``path`` when it cannot be decoded or holds another pixel type.
     """
     try:
-        raw = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        raw = _decode(path)
         if raw is not None:
             image = to_grey(raw, rgb=False)
         elif path.suffix.lower() in TIFF_SUFFIXES:
