@@ -1,7 +1,7 @@
 """``fragtrack run ARCHIVE --store DIR``: every experiment of an archive through every stage.
 
-By default the archive flow runs on Prefect (its ephemeral mode needs no server; with
-``PREFECT_API_URL`` set it reports to that server and its dashboard). ``--in-process`` runs
+By default the archive flow runs on Prefect (without ``PREFECT_API_URL`` on a temporary
+server that ends with the command; with it, on that server and its dashboard). ``--in-process`` runs
 the same steps in this process, without Prefect, with progress bars. Either way the store,
 manifest and cache are the same, so one can continue what the other began. An archive whose
 experiments are all fresh is answered from the store, with no server started.
