@@ -18,8 +18,8 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import ExitStack, contextmanager, suppress
+from collections.abc import Callable
+from contextlib import ExitStack, suppress
 from typing import Any, TypeVar
 
 from fragtrack.commands.prefect_server import (
@@ -76,13 +76,13 @@ def call_flow(start: Callable[[], T], *, store: str = "") -> T:
         The temporary server did not start twice (the message says what to do instead).
     """
     os.environ.setdefault(STARTUP_TIMEOUT_ENV, STARTUP_TIMEOUT_S)
-    from prefect.settings import PREFECT_API_URL
+    from flows.api import api_url_set, configured_api_url  # Prefect only on this path
 
-    configured = PREFECT_API_URL.value()
+    configured = configured_api_url()
     with ExitStack() as stack:
         server = None if configured else _start_server(stack)
         api = configured or server.api_url
-        stack.enter_context(_api_setting(api))
+        stack.enter_context(api_url_set(api))
         cleanup = [] if server is None else [lambda: stop(server.process)]
         return run_guarded(start, api_url=api, store=store, cleanup=cleanup)
 
@@ -102,26 +102,6 @@ def _start_server(stack: ExitStack) -> TemporaryServer:
                     "PREFECT_API_URL=http://127.0.0.1:4200/api), or run with --in-process"
                 ) from exc
     raise AssertionError("unreachable")
-
-
-@contextmanager
-def _api_setting(api: str) -> Iterator[None]:
-    """``PREFECT_API_URL`` set to ``api`` for this context and for Prefect's own threads."""
-    from prefect.context import refresh_global_settings_context
-    from prefect.settings import PREFECT_API_URL, temporary_settings
-
-    before = os.environ.get("PREFECT_API_URL")
-    os.environ["PREFECT_API_URL"] = api
-    refresh_global_settings_context()
-    try:
-        with temporary_settings({PREFECT_API_URL: api}):
-            yield
-    finally:
-        if before is None:
-            os.environ.pop("PREFECT_API_URL", None)
-        else:
-            os.environ["PREFECT_API_URL"] = before
-        refresh_global_settings_context()
 
 
 def run_guarded(
