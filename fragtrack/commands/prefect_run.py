@@ -13,6 +13,7 @@ temporary server watch this process and end with it (:mod:`fragtrack.lifeline`).
 from __future__ import annotations
 
 import contextvars
+import logging
 import os
 import signal
 import sys
@@ -55,8 +56,6 @@ def quiet_run_logs(*, verbose: bool = False) -> None:
     """Keep the flow and task run logs off the terminal (unless ``verbose``): a failure is
     one line of the command's summary, and its traceback is in the manifest and the UI's
     logs; the problems that steps log reach the terminal once, from fragtrack's logger."""
-    import logging
-
     for name in RUN_LOGGERS:
         logging.getLogger(name).propagate = verbose
     if not verbose:
