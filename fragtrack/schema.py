@@ -364,13 +364,21 @@ FRAGMENTS = TableSchema(
         ("flight_residual_mm", "float64", "RMS of the centres about the free-flight fit"),
         ("mesh_file", "string", "meshes/<track_id>.glb (metres); empty without hull"),
         (
+            "spin_source",
+            "string",
+            "where the spin comes from: sfm (orientations), silhouettes (their period), or empty",
+        ),
+        (
             "spin_rad_s",
             "float64",
-            "rate of the constant angular velocity fitted to the SfM orientations (sfm only; "
-            "NaN otherwise)",
+            "rate of the constant angular velocity (NaN: not measured, e.g. not turning)",
         ),
         ("spin_sigma_rad_s", "float64", "standard uncertainty of spin_rad_s"),
-        ("spin_axis_x", "float64", "unit vector of the spin axis, rig frame (right-handed turn)"),
+        (
+            "spin_axis_x",
+            "float64",
+            "unit vector of the spin axis, rig frame, right-handed turn (sfm only)",
+        ),
         ("spin_axis_y", "float64", "as spin_axis_x"),
         ("spin_axis_z", "float64", "as spin_axis_x"),
         (

@@ -280,5 +280,6 @@ def failed_row(
         prior_version=0,
         prior_extrapolated=False,
         mesh_file="",
+        spin_source="",
     )
     return row

@@ -8,7 +8,9 @@ stay the first hull's).
 
 A fragment that turns (:func:`fragtrack.shape.rotating.turning.rigid_margin`: one rigid body
 that does not turn cannot explain all its silhouettes) is reconstructed by SfM instead
-(``shape.sfm``, ``docs/sfm.md``). Without SfM it gets the smallest hull of one instant: the
+(``shape.sfm``, ``docs/sfm.md``), which also gives its spin; without SfM's orientations, the
+spin rate comes from the period of its silhouettes where they repeat within the track
+(:mod:`fragtrack.shape.rotating.period`). Without SfM it gets the smallest hull of one instant: the
 hulls of several instants of a turning fragment would cut each other below it, and the
 hull-centre correction assumes that it does not turn.
 
@@ -33,6 +35,7 @@ from fragtrack.schema import FRAGMENTS, from_records
 from fragtrack.shape.hull import fragment_hull
 from fragtrack.shape.prior import ShapePrior, shipped_prior
 from fragtrack.shape.reconstruct import FragmentInputs, fragment_inputs, reconstruct_fragment
+from fragtrack.shape.rotating.period import period_columns, silhouette_period
 from fragtrack.shape.rotating.reconstruct import (
     RotatingResult,
     reconstruct_rotating,
@@ -121,6 +124,12 @@ def reconstruct_one(
             prior=prior,
             hull=hull,
         )
+    if turning and row["spin_source"] != "sfm":
+        period = silhouette_period(
+            inputs.contours_by_frame, inputs.positions_mm, cameras, experiment.fps
+        )
+        if period is not None:
+            row.update(period_columns(period))
     if mesh is not None:
         extras: dict[str, object] = {
             "frames_used": row["frames_used"],

@@ -136,6 +136,7 @@ def estimate_spin(rotations: np.ndarray, t_s: np.ndarray) -> SpinEstimate:
 
 
 SPIN_COLUMNS = (
+    "spin_source",
     "spin_rad_s",
     "spin_sigma_rad_s",
     "spin_axis_x",
@@ -146,14 +147,16 @@ SPIN_COLUMNS = (
 """The FRAGMENTS columns of a spin estimate."""
 
 
-def spin_columns(spin: SpinEstimate | None) -> dict[str, float]:
-    """The :data:`SPIN_COLUMNS` values of ``spin`` (all NaN without one)."""
+def spin_columns(spin: SpinEstimate | None) -> dict[str, float | str]:
+    """The :data:`SPIN_COLUMNS` values of a spin from orientations (source ``"sfm"``; an empty
+    source and NaN without one)."""
     if spin is None:
-        return dict.fromkeys(SPIN_COLUMNS, float("nan"))
+        return {"spin_source": "", **dict.fromkeys(SPIN_COLUMNS[1:], float("nan"))}
     return dict(
         zip(
             SPIN_COLUMNS,
             (
+                "sfm",
                 spin.rate_rad_s,
                 spin.rate_sigma_rad_s,
                 *(float(v) for v in spin.axis),
