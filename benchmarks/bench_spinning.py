@@ -82,6 +82,7 @@ def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
         shapes = {int(row["track_id"]): row for row in experiment.get("shape_fragments", [])}
         truth = read_ground_truth(archive / result.experiment_id).fragments
         kinds = dict(zip(truth["fragment_id"], truth["shape_kind"], strict=True))
+        spins = dict(zip(truth["fragment_id"], truth["spin_rad_s"], strict=True))
         fragments = store.read_table(f"{result.experiment_id}/fragments.parquet", FRAGMENTS)
         margins = _margins(archive, store, result.experiment_id)
         shape_s = {
@@ -119,6 +120,15 @@ def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
                     if first is not None
                     else np.nan,
                     "shape_s": shape_s.get(track_id, np.nan),
+                    "spin_source": first["spin_source"] if first is not None else "",
+                    "spin_error_pct": 100.0
+                    * (
+                        first["spin_rad_s"]
+                        / spins.get(shapes.get(track_id, {}).get("fragment_id"), np.nan)
+                        - 1.0
+                    )
+                    if first is not None
+                    else np.nan,
                 }
             )
     return pd.DataFrame(lines), run_s
@@ -189,7 +199,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{group.bound_holds.mean():.2f}; 90 % interval holds "
             f"{group.interval_holds.mean():.2f}; volume |error| median "
             f"{group.volume_error_pct.abs().median():.1f} %; free-flight velocity "
-            f"{group.flight_velocity_error_pct.median():.3f} %; methods "
+            f"{group.flight_velocity_error_pct.median():.3f} %; spin within 1 % "
+            f"{int((group.spin_error_pct.abs() <= 1.0).sum())}/{len(group)} "
+            f"({dict(group.spin_source.value_counts())}); methods "
             f"{dict(group.method.value_counts())}"
         )
     print(f"\nload before {load:.2f}; {time.perf_counter() - started:.0f} s in all")
