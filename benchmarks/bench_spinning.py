@@ -146,8 +146,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--shapes", default="voronoi_cell,rock", help="comma-separated shape families"
     )
+    parser.add_argument(
+        "--spin", default="", help="spin range LOW,HIGH in rad/s (default: the scenario's)"
+    )
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    spin_range = tuple(float(v) for v in args.spin.split(",")) if args.spin else None
     tables = []
     load = os.getloadavg()[0]
     started = time.perf_counter()
@@ -164,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                     seed=seed,
                     bit_depth=args.bit_depth,
                     shape_kinds=tuple(args.shapes.split(",")),
+                    spin_range_rad_s=spin_range,
                     working_distance_mm=distance,
                     field_of_view_mm=120.0 * distance / 300.0,
                     board_views=6,

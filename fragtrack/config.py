@@ -90,6 +90,8 @@ class SynthConfig(Checked):
     """Families the fragments are drawn from, equally likely."""
     density_range_g_cm3: tuple[float, float] = (2.3, 2.8)
     speed_range_m_s: tuple[float, float] = (0.5, 5.0)
+    spin_range_rad_s: tuple[float, float] | None = None
+    """Spin rates drawn uniformly (default: the scenario's, 100–300 rad/s in ``rotating``)."""
     clean_gap_px: float = 8.0
     """``clean``: smallest distance between two fragments' silhouettes in either camera in any
     frame, in pixels of a 1024-pixel image (scaled with ``size_px``, so the scene in mm does not

@@ -164,6 +164,7 @@ def plan_experiment(experiment_id: str, config: SynthConfig, seed: int) -> Exper
             frames=config.frames,
             hull_vertices_mm=[np.asarray(shape.mesh.vertices) for shape in shapes],
             gap_px=config.clean_gap_px * config.size_px / 1024.0,
+            spin_range_rad_s=config.spin_range_rad_s,
         )
     )
     low, high = config.density_range_g_cm3

@@ -137,6 +137,7 @@ def plan_trajectories(
     frames: int = 500,
     hull_vertices_mm: list[np.ndarray] | None = None,
     gap_px: float = 8.0,
+    spin_range_rad_s: tuple[float, float] | None = None,
 ) -> list[Trajectory]:
     """Plan one trajectory per fragment.
 
@@ -178,6 +179,8 @@ def plan_trajectories(
         fragment is its bounding ball (an icosahedron around it), which is more conservative.
     gap_px : float
         Smallest distance between two silhouettes in either camera (``clean``), pixels.
+    spin_range_rad_s : (2,) tuple of float, optional
+        Spin rates drawn uniformly; default :data:`SPIN_RANGES_RAD_S` of the scenario.
 
     Returns
     -------
@@ -197,7 +200,11 @@ def plan_trajectories(
         raise InputError(f"is {speed_range_m_s}", field="speed_range_m_s", expected="0 < lo ≤ hi")
     if scenario == "rotating":
         high = max(low, min(high, 1.5))
-    spin_low, spin_high = SPIN_RANGES_RAD_S[scenario]
+    spin_low, spin_high = spin_range_rad_s or SPIN_RANGES_RAD_S[scenario]
+    if not 0 <= spin_low <= spin_high:
+        raise InputError(
+            f"is {(spin_low, spin_high)}", field="spin_range_rad_s", expected="0 ≤ lo ≤ hi"
+        )
     centre = np.asarray(working_point_mm, dtype=np.float64)
     if scenario == "clean":
         if int(frames) != frames or frames < 1:

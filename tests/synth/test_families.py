@@ -88,3 +88,16 @@ def test_experiments_draw_from_the_configured_families() -> None:
     assert {fragment.shape.kind for fragment in plan.fragments} <= {"flake", "shard"}
     with pytest.raises(InputError, match="shape_kinds"):
         plan_experiment("exp-001", dataclasses.replace(config, shape_kinds=()), seed=4)
+
+
+def test_the_spin_range_can_be_set() -> None:
+    config = dataclasses.replace(
+        SynthConfig(),
+        scenario="rotating",
+        fragments=2,
+        frames=20,
+        volume_range_mm3=(200.0, 2000.0),
+        spin_range_rad_s=(500.0, 600.0),
+    )
+    plan = plan_experiment("exp-001", config, seed=5)
+    assert all(500.0 <= trajectory.spin_rad_s <= 600.0 for trajectory in plan.trajectories)
