@@ -5,8 +5,8 @@ A fragment in flight is a rigid body: its centre of mass follows
 ``c(t) = p0 + v0 τ + ½ g τ²`` (``τ = t − t0``, ``t0`` the track's first measured frame). The
 measured centre of a turning fragment (its silhouette centroid, triangulated) sits off the
 centre of mass by an offset that turns with it: periodic at the spin rate ω and its
-harmonics. Short local fits follow that wobble (velocity errors of 10–30 % were measured);
-one fit over the whole track does not, and modelling the wobble removes what is left of it:
+harmonics. Short local fits follow that wobble; one fit over the whole track does not, and
+modelling the wobble removes what is left of it:
 
     c_k = p0 + v0 τ_k + ½ g τ_k² + Σ_h [A_h cos(h ω τ_k) + B_h sin(h ω τ_k)] + e_k
 
@@ -16,7 +16,8 @@ within it, at most a quarter of the frame rate), and the wobble terms are kept o
 they lower the Bayesian information criterion. Outliers are down-weighted (Huber). The
 standard uncertainties are heteroskedasticity- and autocorrelation-consistent (Newey–West):
 what is left of the wobble is correlated from frame to frame, and plain least squares would
-understate the uncertainty.
+understate the uncertainty. They also carry the spread of ``p0, v0`` over the wobble models
+tried, weighted by their evidence ``exp(−ΔBIC / 2)``: the chosen frequency is itself uncertain.
 """
 
 from __future__ import annotations
@@ -179,6 +180,20 @@ def _covariance(
     return full[np.ix_(order, order)]
 
 
+def _selection_spread(candidates: list[tuple], best: tuple) -> np.ndarray:
+    """(6, 6) covariance of ``(p0, v0)`` across the wobble models tried, weighted by their
+    BIC evidence ``exp(−ΔBIC / 2)``: what choosing one frequency hides of the others."""
+    scores = np.array([candidate[0] for candidate in candidates])
+    weights = np.exp(-(scores - scores.min()) / 2.0)
+    weights /= weights.sum()
+    chosen = np.concatenate([best[2][0], best[2][1]])
+    spread = np.zeros((6, 6))
+    for weight, candidate in zip(weights, candidates, strict=True):
+        offset = np.concatenate([candidate[2][0], candidate[2][1]]) - chosen
+        spread += weight * np.outer(offset, offset)
+    return spread
+
+
 def fit_free_flight(
     t_s: np.ndarray,
     positions_mm: np.ndarray,
@@ -241,6 +256,7 @@ def fit_free_flight(
     base = _design(tau, None)
     coefficients, residual, weights = _robust_fit(base, target)
     best = (_bic(residual, weights, base.shape[1] * 3), None, coefficients, residual, weights)
+    candidates = [best]
     grid = _frequencies(tau, fps)
     if len(grid):
         step = float(grid[1] / grid[0]) if len(grid) > 1 else 1.0
@@ -250,11 +266,13 @@ def fit_free_flight(
             design = _design(tau, omega)
             fit = _robust_fit(design, target)
             score = _bic(fit[1], fit[2], design.shape[1] * 3)
+            candidates.append((score, float(omega), *fit))
             if score < best[0]:
                 best = (score, float(omega), *fit)
     _, omega, coefficients, residual, weights = best
     design = _design(tau, omega)
     covariance = _covariance(design, tau, omega, coefficients, residual, weights)
+    covariance += _selection_spread(candidates, best)
     wobble = design[:, 2:] @ coefficients[2:] if omega is not None else np.zeros_like(points)
     return FreeFlight(
         t0_s=t0,
