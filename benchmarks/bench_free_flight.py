@@ -15,6 +15,7 @@ import argparse
 import time
 
 import numpy as np
+from scipy.stats import chi2
 
 from fragtrack.tracking.free_flight import fit_free_flight
 
@@ -44,14 +45,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=11)
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
-    errors, plain, inside, seconds = [], [], [], []
+    errors, plain, inside, seconds, ellipsoid = [], [], [], [], []
     for _ in range(args.tracks):
         t, centres, v0 = simulated_track(rng)
         start = time.perf_counter()
         fit = fit_free_flight(t, centres, GRAVITY, fps=FPS)
         seconds.append(time.perf_counter() - start)
         errors.append(np.linalg.norm(fit.velocity_mm_s - v0) / np.linalg.norm(v0))
-        inside.extend(np.abs(fit.velocity_mm_s - v0) <= 2.0 * fit.velocity_sigma_mm_s)
+        inside.append(np.abs(fit.velocity_mm_s - v0) <= 2.0 * fit.velocity_sigma_mm_s)
+        offset = fit.velocity_mm_s - v0
+        velocity_covariance = fit.covariance[3:, 3:]
+        ellipsoid.append(float(offset @ np.linalg.solve(velocity_covariance, offset)))
         design = np.column_stack([np.ones_like(t), t])
         coefficients, *_ = np.linalg.lstsq(
             design, centres - 0.5 * np.outer(t**2, GRAVITY), rcond=None
@@ -64,7 +68,15 @@ def main(argv: list[str] | None = None) -> int:
         f"{np.percentile(errors, 90):.3f} %; plain whole-track fit {np.median(plain):.3f} % "
         f"/ {np.percentile(plain, 90):.3f} %"
     )
-    print(f"components within 2σ: {np.mean(inside):.3f}; fit {np.mean(seconds) * 1000:.0f} ms")
+    inside = np.array(inside)
+    # the 3-D region a Gaussian falls in as often as one component falls within ±2σ (95.45 %)
+    bound = chi2.ppf(0.9545, df=3)
+    print(
+        f"components within 2σ: {np.mean(inside):.3f} (Gaussian 0.954); fragments with all "
+        f"three within 2σ: {np.mean(inside.all(axis=1)):.3f} (Gaussian 0.870); true velocity "
+        f"inside the 95.45 % ellipsoid: {np.mean(np.array(ellipsoid) <= bound):.3f}; "
+        f"fit {np.mean(seconds) * 1000:.0f} ms"
+    )
     return 0
 
 
