@@ -14,6 +14,8 @@ from typing import Any
 from tqdm import tqdm
 
 from fragtrack.config import PipelineConfig
+from fragtrack.errors import FragtrackError
+from fragtrack.io.manifest import read_manifest
 from fragtrack.io.store import ArtifactStore
 from fragtrack.steps.archive import in_process_runner, run_archive, summary, write_report
 from fragtrack.steps.experiment import ExperimentJob, ExperimentResult
@@ -23,8 +25,9 @@ EXIT_FAILED = 1
 EXIT_PARTIAL = 3
 
 
-def result_lines(outcome: dict[str, Any]) -> list[str]:
-    """One line per experiment, then the counts."""
+def result_lines(outcome: dict[str, Any], store: ArtifactStore | None = None) -> list[str]:
+    """One line per experiment (and, with ``store``, one per failed fragment, from its
+    manifest), then the counts."""
     lines = []
     for row in outcome["results"]:
         line = f"{row['experiment_id']}: {row['status']}"
@@ -35,6 +38,8 @@ def result_lines(outcome: dict[str, Any]) -> list[str]:
         if row.get("error"):
             line += f": {row['error']}"
         lines.append(line)
+        if row.get("failed_fragments") and store is not None:
+            lines.extend(_fragment_lines(store, row["experiment_id"]))
     counts = f"{outcome['completed']} of {outcome['experiments']} experiments completed"
     if outcome["partial"]:
         counts += f", {outcome['partial']} partial"
@@ -42,6 +47,20 @@ def result_lines(outcome: dict[str, Any]) -> list[str]:
         counts += f", {outcome['failed']} failed"
     lines.append(f"{counts}; results: {outcome['store']}")
     return lines
+
+
+def _fragment_lines(store: ArtifactStore, experiment_id: str) -> list[str]:
+    """``  fragment N failed: error`` for each failed fragment entry (its first line)."""
+    try:
+        entries = read_manifest(store, experiment_id).fragments()
+    except FragtrackError:  # the summary line says where to look
+        return []
+    return [
+        f"  fragment {entry.fragment_id} failed ({entry.stage}): "
+        f"{str(entry.error or 'failed').splitlines()[0]}"
+        for entry in sorted(entries, key=lambda e: (e.fragment_id, e.stage))
+        if entry.status == "failed"
+    ]
 
 
 def exit_code(outcome: dict[str, Any]) -> int:

@@ -70,6 +70,6 @@ def run(args: argparse.Namespace) -> int:
             store=str(args.store),
         )
         outcome = state.result()
-    for line in result_lines(outcome):
+    for line in result_lines(outcome, store):
         print(line)
     return exit_code(outcome)

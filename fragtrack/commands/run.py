@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         )
     else:
         outcome = _on_prefect(args, settings, len(jobs) + len(refused))
-    for line in result_lines(outcome):
+    for line in result_lines(outcome, store):
         print(line)
     return exit_code(outcome)
 

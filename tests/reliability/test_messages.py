@@ -1,6 +1,6 @@
-"""Messages, not tracebacks: an archive with several bad experiments prints one line per
-failed experiment (in the summary), on Prefect as in this process; the traceback is in the
-store's manifest, not on the terminal."""
+"""Messages, not tracebacks: an archive with several bad experiments and a failing fragment
+prints one line per failed experiment and per failed fragment (in the summary), on Prefect as
+in this process; the traceback is in the store's manifest, not on the terminal."""
 
 from __future__ import annotations
 
@@ -37,13 +37,16 @@ def archive(tmp_path_factory) -> Path:
 
 def _run_and_check(archive: Path, tmp_path: Path, env: dict[str, str], *args: str) -> None:
     store = tmp_path / "store"
+    (store / "exp-000" / "meshes" / "1.glb").mkdir(parents=True)  # fragment 1's mesh fails
     command = ["run", str(archive), "--store", str(store), "--quiet", *args]
     process = start_fragtrack(command, env, tmp_path / "run")
     assert process.wait(timeout=600) == 1
     out = (tmp_path / "run.out").read_text()
     err = (tmp_path / "run.err").read_text()
     assert "Traceback" not in out + err
-    assert "exp-000: completed" in out
+    assert "exp-000: partial: 1 fragment(s) failed" in out
+    lines = [x for x in (out + err).splitlines() if "Is a directory" in x]
+    assert len(lines) == 1 and lines[0].startswith("  fragment 1 failed (shape): "), lines
     for experiment_id in BREAKS:
         lines = [x for x in (out + err).splitlines() if experiment_id in x]
         assert len(lines) == 1 and lines[0].startswith(f"{experiment_id}: failed: "), lines
