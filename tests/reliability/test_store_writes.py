@@ -10,6 +10,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -56,16 +57,33 @@ def test_a_killed_writers_temporaries_are_removed_by_the_next_run(tmp_path):
     store = ArtifactStore(tmp_path / "store")
     store.write_text("exp-1/report.md", "kept")
     folder = tmp_path / "store" / "exp-1"
-    stale = folder / "meshes" / ".3.glb.k1ll3d.tmp.glb"
-    stale.parent.mkdir(parents=True)
-    stale.write_bytes(b"half a mesh")
-    old = time.time() - 60
-    os.utime(stale, (old, old))
-    with experiment_lock(store, "exp-1"):
-        assert not stale.exists()
+    writer = subprocess.Popen(
+        [sys.executable, "-c", _SLOW_WRITER, str(folder / "meshes" / "3.glb")],
+        stdout=subprocess.PIPE,
+    )
+    assert writer.stdout.readline().strip() == b"half written"
+    writer.send_signal(signal.SIGKILL)  # killed during a large write
+    writer.wait(timeout=30)
+    (left,) = [p for p in (folder / "meshes").iterdir()]
+    assert left.name.startswith(".3.glb.") and ".tmp" in left.name  # nothing removed it
+    time.sleep(0.05)
+    with experiment_lock(store, "exp-1"):  # what the next run of exp-1 does first
+        assert not left.exists()
         newer = folder / ".tracks.parquet.wr1t1ng.tmp.parquet"  # a write of this run
         newer.write_bytes(b"being written")
     assert newer.exists() and store.read_text("exp-1/report.md") == "kept"
+    assert not (folder / "meshes" / "3.glb").exists()
+
+
+_SLOW_WRITER = """
+import sys, time
+from fragtrack.io.atomic import atomic_path
+with atomic_path(sys.argv[1]) as tmp, tmp.open("wb") as file:
+    file.write(b"x" * 4_000_000)
+    file.flush()
+    print("half written", flush=True)
+    time.sleep(120)
+"""
 
 
 def test_a_second_writer_is_refused_naming_the_first(tmp_path):
