@@ -9,7 +9,8 @@ Calibration set (:mod:`benchmarks.shape_samples`): cells and rocks with seeds
 average, 40 % without cut corners) with seeds 2000 … 2000+boxes−1 in ``make_rig`` rigs and
 seeds 2500 … in precise, paper-like rigs (:func:`benchmarks.shape_samples.precise_cameras`);
 and every family of :data:`fragtrack.synth.shapes.SHAPE_KINDS` in varied rigs (250–1000 mm),
-``--family-train`` each, seeds 30000 + 1000·k …. The interval margin is the one the
+``--family-train`` each, seeds 30000 + 1000·k …; every group (a family, boxes by orientation
+and rig) weighs the same in the fit (:func:`fit`). The interval margin is the one the
 families need when each is left out of the fit in turn (:func:`family_margin`).
 Held-out check: cells and rocks with seeds 5000 …, boxes with seeds 6000 … and 6500 …
 (precise rigs), every family in varied rigs with seeds 20000 + 1000·k … (those of
@@ -149,14 +150,19 @@ def evaluate_groups(prior: ShapePrior, frame: pd.DataFrame) -> dict[str, dict[st
 def fit(
     train: pd.DataFrame, features: tuple[str, ...], provenance: dict | None = None
 ) -> ShapePrior:
-    """Calibrate a prior on the ok rows of ``train``."""
+    """Calibrate a prior on the ok rows of ``train``, every group of :func:`_group` (a family;
+    boxes by orientation and rig, whose ratios differ most) with the same total weight, so
+    that the many cells and rocks do not outvote the rarer forms."""
     ok = train[train["status"] == "ok"]
+    groups = _group(ok)
+    weights = (len(ok) / groups.nunique()) / groups.map(groups.value_counts())
     return calibrate(
         [{name: row[f"feature_{name}"] for name in features} for _, row in ok.iterrows()],
         (ok["volume_true_mm3"] / ok["volume_bound_mm3"]).to_numpy(),
         features=features,
         version=VERSION,
         provenance=provenance,
+        weights=weights.to_numpy(),
     )
 
 
@@ -284,8 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     prior = dataclasses.replace(fit(train, features, provenance), interval_margin=margin)
     held_out = evaluate_groups(prior, check)
     in_sample = evaluate(prior, train)
-    provenance["validation"] = held_out
-    provenance["training_fit"] = in_sample
+    provenance.update(validation=held_out, training_fit=in_sample)
+    prior = dataclasses.replace(prior, provenance=provenance)
     write_text_atomic(args.output, prior_to_json(prior))
     print(
         f"calibrated on {len(ok)} fragments ({features}); margin {margin:.3f}; wrote {args.output}"

@@ -16,10 +16,12 @@ random orientations, and box-like fragments — cuboids, some with cut corners o
 with the cameras, near-aligned or in random orientations, on random tracks through paper-like
 rigs) and validated on others (``benchmarks/bench_shape.py``). The calibration is shipped as
 data, ``fragtrack/data/shape_prior_v<N>.json``, with its version, the features, their training
-ranges and the calibration's provenance. Version 2 (the default) added the boxes and the
-features that tell them apart; version 1 (cells and rocks only) stays loadable with
-``shipped_prior(1)``. A prior describes its synthetic population: for a very different
-population (e.g. flakes, rods) recalibrate.
+ranges and the calibration's provenance. Version 3 (the default) adds smooth lumpy bodies,
+flakes, shards and concave pieces in rigs of 250–1000 mm, and an interval margin set by
+leaving one family out at a time (:attr:`ShapePrior.interval_margin`); version 2 (boxes and
+the features that tell them apart) and version 1 (cells and rocks only) stay loadable with
+``shipped_prior(2)`` and ``shipped_prior(1)``. A prior describes its synthetic population:
+for a very different one, recalibrate.
 """
 
 from __future__ import annotations
@@ -36,8 +38,8 @@ from scipy.optimize import linprog
 from fragtrack.errors import CalibrationError, InputError
 
 PRIOR_FORMAT = "fragtrack.shape_prior"
-PRIOR_VERSION = 2
-SHIPPED_PRIORS = {1: "shape_prior_v1.json", 2: "shape_prior_v2.json"}
+PRIOR_VERSION = 3
+SHIPPED_PRIORS = {1: "shape_prior_v1.json", 2: "shape_prior_v2.json", 3: "shape_prior_v3.json"}
 """Shipped calibrations by version (package data under ``fragtrack/data``)."""
 SHIPPED_PRIOR = SHIPPED_PRIORS[PRIOR_VERSION]
 FEATURES = (
@@ -179,10 +181,16 @@ class ShapePrior:
             raise InputError(f"lacks key {exc}", path=source) from exc
 
 
-def quantile_regression(design: np.ndarray, target: np.ndarray, level: float) -> np.ndarray:
+def quantile_regression(
+    design: np.ndarray,
+    target: np.ndarray,
+    level: float,
+    weights: np.ndarray | None = None,
+) -> np.ndarray:
     """Linear quantile regression by linear programming.
 
-    Minimizes ``Σ level·u⁺ + (1 − level)·u⁻`` subject to ``design @ β + u⁺ − u⁻ = target``.
+    Minimizes ``Σ wᵢ (level·u⁺ᵢ + (1 − level)·u⁻ᵢ)`` subject to
+    ``design @ β + u⁺ − u⁻ = target``.
 
     Parameters
     ----------
@@ -191,6 +199,8 @@ def quantile_regression(design: np.ndarray, target: np.ndarray, level: float) ->
     target : (N,) ndarray
     level : float
         Quantile level in (0, 1).
+    weights : (N,) ndarray, optional
+        Positive weight of each sample (default 1).
 
     Returns
     -------
@@ -206,7 +216,10 @@ def quantile_regression(design: np.ndarray, target: np.ndarray, level: float) ->
     if not 0 < level < 1:
         raise InputError(f"is {level}", field="level", expected="0 < level < 1")
     n, p = design.shape
-    cost = np.concatenate([np.zeros(p), np.full(n, level), np.full(n, 1.0 - level)])
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != (n,) or not np.all(w > 0):
+        raise InputError(f"has shape {w.shape}", field="weights", expected=f"({n},) positive")
+    cost = np.concatenate([np.zeros(p), level * w, (1.0 - level) * w])
     equality = np.hstack([design, np.eye(n), -np.eye(n)])
     bounds = [(None, None)] * p + [(0, None)] * (2 * n)
     result = linprog(cost, A_eq=equality, b_eq=target, bounds=bounds, method="highs")
@@ -223,6 +236,7 @@ def calibrate(
     quantiles: Sequence[float] = QUANTILES,
     version: int = PRIOR_VERSION,
     provenance: Mapping[str, Any] | None = None,
+    weights: Sequence[float] | None = None,
 ) -> ShapePrior:
     """Fit a :class:`ShapePrior` to hulls with known true volumes.
 
@@ -234,6 +248,8 @@ def calibrate(
         ``V_true / V_hull`` of each hull.
     features, quantiles, version, provenance
         What the prior uses and records.
+    weights : sequence of float, optional
+        Weight of each hull in the fit (e.g. to give every shape family the same say).
     """
     names = tuple(features)
     x = np.array([[float(row[name]) for name in names] for row in feature_rows])
@@ -250,7 +266,8 @@ def calibrate(
     scale[scale == 0] = 1.0
     design = np.column_stack([np.ones(len(x)), (x - mean) / scale])
     target = np.log(rho)
-    coefficients = np.array([quantile_regression(design, target, q) for q in quantiles])
+    w = None if weights is None else np.asarray(weights, dtype=np.float64)
+    coefficients = np.array([quantile_regression(design, target, q, w) for q in quantiles])
     return ShapePrior(
         version=version,
         features=names,
@@ -274,7 +291,7 @@ def prior_from_json(text: str, *, source: str = "<prior>") -> ShapePrior:
 
 
 def prior_to_json(prior: ShapePrior) -> str:
-    """The JSON text of a prior (what ``fragtrack/data/shape_prior_v2.json`` holds)."""
+    """The JSON text of a prior (what ``fragtrack/data/shape_prior_v3.json`` holds)."""
     return json.dumps(prior.to_dict(), indent=2) + "\n"
 
 

@@ -79,19 +79,26 @@ def test_too_few_samples_is_a_calibration_error():
 def test_shipped_prior_is_versioned_and_sane():
     prior = shipped_prior()
     assert isinstance(prior, ShapePrior)
-    assert prior.version == PRIOR_VERSION == 2
+    assert prior.version == PRIOR_VERSION == 3
     assert prior.quantiles == (0.05, 0.5, 0.95)
     assert prior.provenance["train_fragments"] >= 300
     assert prior.provenance["train_fragments_by_kind"]["box/aligned"] >= 30
+    # every family of the generator is in the calibration
+    assert {"flake", "shard", "lumpy", "concave"} <= set(
+        prior.provenance["train_fragments_by_kind"]
+    )
+    assert 0.0 <= prior.interval_margin < 0.5
     # a two-view hull of a convex body in a random pose holds it at roughly 0.5–0.85
     middle = dict(zip(prior.features, (prior.low + prior.high) / 2, strict=True))
     low, median, high = prior.predict(middle)[0]
     assert 0.4 < low < median < high <= 1.05
 
 
-def test_version_1_stays_loadable():
+def test_earlier_versions_stay_loadable():
     first = shipped_prior(1)
     assert first.version == 1 and first.provenance["train_fragments"] == 400
+    second = shipped_prior(2)
+    assert second.version == 2 and second.interval_margin == 0.0
     with pytest.raises(InputError, match="version"):
         shipped_prior(7)
 
