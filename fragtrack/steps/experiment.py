@@ -305,9 +305,13 @@ def _steps(
 
 
 def _first_error(manifest: Manifest) -> str:
-    """The error of the first failed experiment-level entry (a unit's before the run's)."""
+    """The error of the failed unit that stopped the last run (the latest failed
+    experiment-level entry: an older one, of a stage that run did not reach, stays in the
+    manifest), else the run's own."""
     failed = [e for e in manifest.stages if e.status == "failed"]
-    units = [e for e in failed if e.stage != RUN_STAGE]
+    units = sorted(
+        (e for e in failed if e.stage != RUN_STAGE), key=lambda e: e.ended_at or "", reverse=True
+    )
     entry = (units or failed or [None])[0]
     if entry is None:
         return f"not finished (status {manifest.status})"

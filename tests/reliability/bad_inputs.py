@@ -141,6 +141,32 @@ def _rig_without_cam1(bad: Path, _root: Path) -> None:
     (bad / "rig.yaml").write_text(yaml.safe_dump(rig))
 
 
+def _rig_nan_focal(bad: Path, _root: Path) -> None:
+    rig = yaml.safe_load((bad / "rig.yaml").read_text())
+    rig["cameras"][0]["fx"] = float("nan")
+    (bad / "rig.yaml").write_text(yaml.safe_dump(rig))
+
+
+def _camera_ids(*ids: str) -> Callable[[Path, Path], None]:
+    def change(bad: Path, _root: Path) -> None:
+        data = _yaml(bad)
+        for camera, camera_id in zip(data["cameras"], ids, strict=True):
+            camera["id"] = camera_id
+        (bad / "experiment.yaml").write_text(yaml.safe_dump(data))
+
+    return change
+
+
+def _resize_background(bad: Path, _root: Path) -> None:
+    path = bad / "cameras" / "cam1" / "background" / "background_000002.png"
+    image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    cv2.imwrite(str(path), image[:-8])
+
+
+def _store_is_a_file(_bad: Path, root: Path) -> None:
+    (root.parent / "store-file").write_text("not a folder")
+
+
 def _config(text: str) -> Callable[[Path, Path], None]:
     def change(_bad: Path, root: Path) -> None:
         (root.parent / "settings.yaml").write_text(text)
@@ -201,6 +227,11 @@ CASES: tuple[Case, ...] = (
     Case("calibration-not-yaml", _corrupt_rig, r"rig.yaml"),
     Case("calibration-lacks-a-camera", _rig_without_cam1, r"cam1"),
     # frames
+    Case("calibration-nan-focal", _rig_nan_focal, r"rig.yaml.*fx"),
+    Case("camera-ids-duplicate", _camera_ids("cam0", "cam0"), r"cam0"),
+    Case("camera-id-with-slash", _camera_ids("cam/0", "cam1"), r"cam/0"),
+    Case("bit-depth-too-small", _edit_camera(1, bit_depth=8), r"cameras\[1\].*more than 8 bits"),
+    Case("background-frame-wrong-size", _resize_background, r"background_000002.png"),
     Case("frames-folder-missing", _edit_camera(1, frames="nowhere"), r"cameras\[1\]\.frames"),
     Case("frames-folder-empty", _no_frames, r"cameras\[1\]\.frames"),
     Case("frame-truncated", _truncate_frame, r"frame 12 skipped", code=0, warns=True, slow=True),
@@ -236,6 +267,21 @@ CASES: tuple[Case, ...] = (
     ),
     # the command, before anything runs
     Case("empty-archive", _empty_archive, r"holds no experiment", code=EXIT_INPUT, where="command"),
+    Case(
+        "archive-missing",
+        lambda b, r: shutil.rmtree(r),
+        r"archive folder not found",
+        code=EXIT_INPUT,
+        where="command",
+    ),
+    Case(
+        "store-is-a-file",
+        _store_is_a_file,
+        r"cannot create store folder .*store-file",
+        code=EXIT_FAILED,
+        where="command",
+        args=("--store", "{root}/store-file"),
+    ),
     Case(
         "max-concurrent-0",
         lambda b, r: None,
