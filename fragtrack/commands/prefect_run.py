@@ -183,7 +183,7 @@ class _ApiWatch:
 
     def _poll(self) -> None:
         while not self._stopped.wait(_POLL_S):
-            if api_answers(self.api_url, timeout_s=5.0):
+            if api_answers(self.api_url, timeout_s=5.0, healthy=False):
                 self._last_answer = time.monotonic()
 
     def silent_s(self) -> float:

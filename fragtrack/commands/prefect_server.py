@@ -44,12 +44,16 @@ class TemporaryServer:
     process: subprocess.Popen
 
 
-def api_answers(api_url: str, timeout_s: float = 3.0) -> bool:
-    """Whether ``GET {api_url}/health`` answers 200 within ``timeout_s``."""
+def api_answers(api_url: str, timeout_s: float = 3.0, *, healthy: bool = True) -> bool:
+    """Whether ``GET {api_url}/health`` answers 200 within ``timeout_s`` (with ``healthy``
+    False: answers at all; a server that refuses the request, a cloud API asking for a key,
+    is there)."""
     try:
         with urllib.request.urlopen(f"{api_url}/health", timeout=timeout_s) as response:
-            return response.status == 200
-    except (OSError, urllib.error.URLError, ValueError):
+            return response.status == 200 or not healthy
+    except urllib.error.HTTPError:
+        return not healthy
+    except (OSError, ValueError):
         return False
 
 

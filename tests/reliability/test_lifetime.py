@@ -117,3 +117,40 @@ def test_lost_server_ends_the_run_and_the_next_run_reuses_finished_steps(archive
     after = _finished_entries(store)
     redone = [key for key, data in finished.items() if after.get(key) != data]
     assert not redone, f"finished steps redone: {redone}"
+
+
+_GUARDED = """
+import http.server, sys, threading, time
+from fragtrack.commands.prefect_run import LOST_AFTER_S, run_guarded
+
+class Refusing(http.server.BaseHTTPRequestHandler):
+    def do_GET(self):
+        self.send_response(401)  # an API that wants a key is there all the same
+        self.end_headers()
+
+    def log_message(self, *args):
+        pass
+
+server = http.server.HTTPServer(("127.0.0.1", 0), Refusing)
+threading.Thread(target=server.serve_forever, daemon=True).start()
+api = f"http://127.0.0.1:{server.server_port}/api" if sys.argv[1] == "up" else sys.argv[1]
+work_s = LOST_AFTER_S + (6 if sys.argv[1] == "up" else 60)
+print(run_guarded(lambda: time.sleep(work_s) or "done", api_url=api), flush=True)
+"""
+
+
+@pytest.mark.parametrize("api", ["up", "http://127.0.0.1:9/api"])
+def test_an_api_that_answers_is_not_lost_and_one_that_does_not_is(api, tmp_path):
+    import subprocess
+    import sys
+
+    started = time.monotonic()
+    done = subprocess.run(
+        [sys.executable, "-c", _GUARDED, api], capture_output=True, text=True, timeout=120
+    )
+    took = time.monotonic() - started
+    if api == "up":
+        assert done.returncode == 0 and done.stdout.strip() == "done", done.stderr
+    else:
+        assert done.returncode == EXIT_API_LOST and "has not answered for 20 s" in done.stderr
+        assert took < 40  # ended at the loss (20 s), not when the work was done (80 s)
