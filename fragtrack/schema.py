@@ -135,6 +135,28 @@ GT_POSES = TableSchema(
     ),
 )
 
+SFM_POSES = TableSchema(
+    "sfm_poses",
+    _columns(
+        ("experiment_id", "string", "experiment identifier"),
+        ("track_id", "int64", "the fragment's track"),
+        ("camera_id", "string", "the camera whose images SfM registered"),
+        ("frame", "int64", "registered frame"),
+        ("tx_mm", "float64", "rig_from_object translation = centre of mass in the rig frame"),
+        ("ty_mm", "float64", "as tx_mm"),
+        ("tz_mm", "float64", "as tx_mm"),
+        (
+            "qw",
+            "float64",
+            "rig_from_object rotation as a unit quaternion (w, x, y, z); object = the mesh's "
+            "frame (meshes/<track_id>.glb, rig frame, mm)",
+        ),
+        ("qx", "float64", "as qw"),
+        ("qy", "float64", "as qw"),
+        ("qz", "float64", "as qw"),
+    ),
+)
+
 GT_PROJECTIONS = TableSchema(
     "gt_projections",
     _columns(

@@ -9,8 +9,11 @@ cameras is a 3D point (rig frame, mm: the model's unit is the millimetre) observ
 two. COLMAP's pixel coordinates put (0, 0) at the top-left *corner* of the image, so OpenCV's
 pixel centres and principal point move by +0.5 px.
 
-The store keeps no Structure-from-Motion reconstruction of a rotating fragment (its carved
-mesh, spin and the SfM quality figures are in the mesh's extras), so only the rig is exported.
+A rotating fragment reconstructed by Structure-from-Motion gets a model of its own
+(:func:`sfm_model`): COLMAP's world is the fragment's object frame (that of its mesh), each
+registered frame an image of the SfM camera posed by ``cam_from_rig ∘ rig_from_object``, as if
+the camera had moved around the still fragment, and the 3D points are the carved mesh's
+vertices (without tracks: the store keeps the poses and the mesh, not SfM's feature matches).
 """
 
 from __future__ import annotations
@@ -150,4 +153,74 @@ def colmap_model(
         "cameras.txt": "\n".join(lines_cameras) + "\n",
         "images.txt": "\n".join(lines_images) + "\n",
         "points3D.txt": "\n".join([*header, *lines_points]) + "\n",
+    }
+
+
+_MAX_MESH_POINTS = 5000
+
+
+def sfm_model(
+    camera: Camera,
+    poses: pd.DataFrame,
+    vertices_mm: np.ndarray,
+    *,
+    file_name: Callable[[str, int], str] = default_file_name,
+) -> dict[str, str]:
+    """The three text files of one rotating fragment's SfM model, by file name.
+
+    Parameters
+    ----------
+    camera : Camera
+        The camera whose images SfM registered.
+    poses : DataFrame
+        The fragment's :data:`~fragtrack.schema.SFM_POSES` rows.
+    vertices_mm : (N, 3) ndarray
+        The carved mesh's vertices in its object frame (mm); at most 5000, evenly picked, are
+        written.
+    file_name : callable
+        ``(camera_id, frame) -> str``: each image's name.
+    """
+    vertices = np.asarray(vertices_mm, dtype=np.float64)
+    if len(vertices) > _MAX_MESH_POINTS:
+        vertices = vertices[np.linspace(0, len(vertices) - 1, _MAX_MESH_POINTS).astype(int)]
+    lines_images = [
+        "# Image list with two lines of data per image:",
+        "#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME",
+        "#   POINTS2D[] as (X, Y, POINT3D_ID)",
+        f"# Number of images: {len(poses)}",
+    ]
+    ordered = poses.sort_values("frame", kind="stable")
+    for image_id, row in enumerate(ordered.itertuples(index=False), 1):
+        rig_from_object = Rotation.from_quat([row.qx, row.qy, row.qz, row.qw]).as_matrix()
+        rotation = camera.rotation_cam_from_rig @ rig_from_object
+        centre = np.array([row.tx_mm, row.ty_mm, row.tz_mm])
+        translation = camera.rotation_cam_from_rig @ centre + camera.translation_cam_from_rig_mm
+        x, y, z, w = Rotation.from_matrix(rotation).as_quat()
+        pose = " ".join(repr(float(v)) for v in (w, x, y, z, *translation))
+        lines_images.append(f"{image_id} {pose} 1 {file_name(camera.camera_id, int(row.frame))}")
+        lines_images.append("")
+    points = [
+        f"{index} {x!r} {y!r} {z!r} {_GREY} 0.0"
+        for index, (x, y, z) in enumerate(vertices.tolist(), 1)
+    ]
+    return {
+        "cameras.txt": "\n".join(
+            [
+                "# Camera list with one line of data per camera:",
+                "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]",
+                "# Number of cameras: 1",
+                camera_line(1, camera),
+            ]
+        )
+        + "\n",
+        "images.txt": "\n".join(lines_images) + "\n",
+        "points3D.txt": "\n".join(
+            [
+                "# 3D point list with one line of data per point:",
+                "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)",
+                f"# Number of points: {len(points)}",
+                *points,
+            ]
+        )
+        + "\n",
     }

@@ -14,17 +14,19 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from fragtrack.errors import FragtrackError
 from fragtrack.exports.coco import coco_document, default_file_name
-from fragtrack.exports.colmap import colmap_model
+from fragtrack.exports.colmap import colmap_model, sfm_model
 from fragtrack.exports.dltdv import dltdv_files
 from fragtrack.exports.mesh_files import MESH_FORMATS, mesh_file
 from fragtrack.exports.tables_csv import table_csv
 from fragtrack.io.meshes import mesh_from_glb
 from fragtrack.io.rigfile import read_rig
 from fragtrack.io.store import TABLE_NAMES, ArtifactStore, ExperimentKeys
+from fragtrack.schema import SFM_POSES
 
 FORMATS = ("csv", "dltdv", "coco", "colmap", *MESH_FORMATS)
 _NUMBERED = re.compile(r"^(.*?)(\d+)(\.[A-Za-z0-9]+)$")
@@ -147,7 +149,25 @@ def _colmap(source: _Source) -> dict[str, bytes]:
         camera_ids=source.pair(),
         file_name=source.file_name(),
     )
-    return {f"rig/{name}": text.encode("utf-8") for name, text in model.items()}
+    files = {f"rig/{name}": text.encode("utf-8") for name, text in model.items()}
+    cameras = {camera.camera_id: camera for camera in rig.cameras}
+    prefix = f"{source.experiment_id}/sfm/"
+    for key in source.store.list(prefix.rstrip("/")):
+        stem = key.removeprefix(prefix).removesuffix(".parquet")
+        if not (key.endswith(".parquet") and stem.isdigit()):
+            continue
+        poses = source.store.read_table(key, SFM_POSES)
+        mesh, _ = mesh_from_glb(source.store.read_bytes(source.keys.mesh(int(stem))))
+        fragment = sfm_model(
+            cameras[str(poses["camera_id"].iloc[0])],
+            poses,
+            np.asarray(mesh.vertices),
+            file_name=source.file_name(),
+        )
+        files.update(
+            {f"fragment-{stem}/{name}": text.encode("utf-8") for name, text in fragment.items()}
+        )
+    return files
 
 
 def _mesh_files(source: _Source, file_format: str) -> dict[str, Callable[[], bytes]]:

@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from fragtrack.io.store import ArtifactStore, ExperimentKeys
-from fragtrack.schema import DETECTIONS, FRAGMENTS, MATCHES, POINTS, TRACKS, empty
+from fragtrack.schema import DETECTIONS, FRAGMENTS, MATCHES, POINTS, SFM_POSES, TRACKS, empty
 from fragtrack.segmentation.background import BackgroundModel
 
 Outputs = dict[str, str]
@@ -203,11 +203,27 @@ class ExperimentStore:
         key = self._centred_key(track_id)
         return self.store.read_table(key, TRACKS) if self.store.exists(key) else None
 
+    def sfm_key(self, track_id: int) -> str:
+        return f"{self.experiment_id}/sfm/{int(track_id)}.parquet"
+
+    def write_sfm_poses(self, track_id: int, poses: pd.DataFrame) -> Outputs:
+        """A rotating fragment's orientations and centres per registered frame (SfM)."""
+        key = self.sfm_key(track_id)
+        return {key: self.store.write_table(key, poses, SFM_POSES)}
+
+    def read_sfm_poses(self, track_id: int) -> pd.DataFrame | None:
+        key = self.sfm_key(track_id)
+        return self.store.read_table(key, SFM_POSES) if self.store.exists(key) else None
+
     def delete_fragment_outputs(self, track_id: int, *, keep: Iterable[str] = ()) -> None:
-        """Remove a fragment's mesh and track rows that are not in ``keep`` (left by an
-        earlier run whose results this run does not reproduce)."""
+        """Remove a fragment's mesh, track rows and SfM poses that are not in ``keep`` (left by
+        an earlier run whose results this run does not reproduce)."""
         kept = set(keep)
-        for key in (self.keys.mesh(int(track_id)), self._centred_key(track_id)):
+        for key in (
+            self.keys.mesh(int(track_id)),
+            self._centred_key(track_id),
+            self.sfm_key(track_id),
+        ):
             if key not in kept:
                 self.store.delete(key)
 

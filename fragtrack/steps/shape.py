@@ -41,6 +41,7 @@ from fragtrack.shape.rotating.reconstruct import (
     reconstruct_rotating,
     rotating_row,
     sfm_centre_rows,
+    sfm_poses_table,
 )
 from fragtrack.shape.rotating.turning import (
     area_screened,
@@ -154,6 +155,9 @@ def reconstruct_one(
             extras=extras,
         )
         written.update(outputs.write_mesh(track_id, glb))
+    if rotating is not None:
+        poses = sfm_poses_table(rotating, experiment.experiment_id, track_id)
+        written.update(outputs.write_sfm_poses(track_id, poses))
     registered = None
     track_rows = tables.tracks[tables.tracks["track_id"] == track_id]
     if rotating is not None:

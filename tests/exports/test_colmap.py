@@ -1,16 +1,24 @@
-"""The COLMAP text model of the rig: pycolmap reads it with the calibrated cameras, the images'
-poses, and 3D points that project onto their 2D observations through COLMAP's own camera."""
+"""The COLMAP text models of the rig and of a rotating fragment's SfM: pycolmap reads them with
+the calibrated cameras, the images' poses, and 3D points that project where they were seen
+through COLMAP's own camera."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
+import trimesh
+from scipy.spatial.transform import Rotation
 
-from fragtrack.exports.colmap import camera_line, colmap_model
+from fragtrack.camera import project
+from fragtrack.exports.coco import default_file_name
+from fragtrack.exports.colmap import camera_line, colmap_model, sfm_model
 from fragtrack.io.rigfile import read_rig
 from fragtrack.io.store import ArtifactStore
 from fragtrack.records import Camera
+from fragtrack.schema import SFM_POSES, conform
+from fragtrack.synth.rig import make_rig
 from tests.exports.small_store import EXPERIMENT
 
 pycolmap = pytest.importorskip("pycolmap")
@@ -81,3 +89,43 @@ def test_a_camera_with_k3_is_full_opencv_and_keeps_it(tmp_path):
     )
     no_k3 = Camera("d", 640, 480, 900.0, 900.0, 320.0, 240.0, dist=[0.1, 0, 0, 0, 0])
     assert camera_line(2, no_k3).split()[1] == "OPENCV"
+
+
+def test_an_sfm_model_puts_the_camera_around_the_still_fragment(tmp_path):
+    # a fragment turning at 400 rad/s and flying through the working point of a drawn rig:
+    # COLMAP's image poses must map the mesh's points to where the camera saw them
+    rng = np.random.default_rng(4)
+    camera = make_rig(rng).cameras[1]
+    frames = np.arange(0, 60, 6)
+    t = frames / 12_500.0
+    orientations = Rotation.from_rotvec(np.outer(t, [120.0, -300.0, 240.0])).as_matrix()
+    centres = np.array([2.0, -1.0, 300.0]) + np.outer(t, [800.0, 1500.0, -300.0])
+    quaternions = Rotation.from_matrix(orientations).as_quat()
+    poses = pd.DataFrame(
+        {
+            "experiment_id": "exp-001",
+            "track_id": 3,
+            "camera_id": camera.camera_id,
+            "frame": frames,
+            "tx_mm": centres[:, 0],
+            "ty_mm": centres[:, 1],
+            "tz_mm": centres[:, 2],
+            "qw": quaternions[:, 3],
+            "qx": quaternions[:, 0],
+            "qy": quaternions[:, 1],
+            "qz": quaternions[:, 2],
+        }
+    )
+    vertices = trimesh.creation.icosphere(subdivisions=2, radius=6.0).vertices * [1.0, 0.7, 0.5]
+    for name, text in sfm_model(camera, conform(poses, SFM_POSES), vertices).items():
+        (tmp_path / name).write_text(text)
+    reconstruction = pycolmap.Reconstruction(str(tmp_path))
+    assert len(reconstruction.images) == len(frames)
+    assert len(reconstruction.points3D) == len(vertices)
+    by_name = {image.name: image for image in reconstruction.images.values()}
+    for k, frame in enumerate(frames):
+        image = by_name[default_file_name(camera.camera_id, int(frame))]
+        for point in vertices[::17]:
+            rig_point = orientations[k] @ point + centres[k]
+            expected = project(camera, rig_point[None])[0] + 0.5  # COLMAP: corner origin
+            assert np.asarray(image.project_point(point)) == pytest.approx(expected, abs=1e-6)

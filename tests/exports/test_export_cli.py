@@ -13,6 +13,7 @@ import pytest
 import trimesh
 
 from fragtrack import cli
+from fragtrack.io.experiment_store import ExperimentStore
 from fragtrack.io.glb import accessor_array, read_glb
 from fragtrack.io.meshes import read_mesh_glb
 from fragtrack.io.store import ArtifactStore
@@ -134,3 +135,34 @@ def test_scene_puts_each_fragment_where_it_truly_is_in_every_frame(small_store: 
             assert distance[nearest] < 0.05 * size, (node["name"], frame, distance)
             checked += 1
     assert checked == 2 * 8
+
+
+def test_a_stored_sfm_reconstruction_gets_its_own_colmap_model(store_copy: Path) -> None:
+    # the poses a rotating fragment's shape step stores (ExperimentStore.write_sfm_poses)
+    store = ArtifactStore(store_copy, create=False)
+    outputs = ExperimentStore(store, EXPERIMENT)
+    track_id = int(store.read_table(store.experiment(EXPERIMENT).fragments)["track_id"].iloc[0])
+    frames = np.arange(5, 25, 4)
+    poses = pd.DataFrame(
+        {
+            "experiment_id": EXPERIMENT,
+            "track_id": track_id,
+            "camera_id": "cam1",
+            "frame": frames,
+            "tx_mm": 1.0,
+            "ty_mm": 2.0,
+            "tz_mm": 300.0 + frames * 0.1,
+            "qw": np.cos(frames * 0.01),
+            "qx": 0.0,
+            "qy": np.sin(frames * 0.01),
+            "qz": 0.0,
+        }
+    )
+    outputs.write_sfm_poses(track_id, poses)
+    assert cli.main(["export", str(store_copy), "--format", "colmap"]) == 0
+    folder = store_copy / "exports" / "colmap" / EXPERIMENT / f"fragment-{track_id}"
+    pycolmap = pytest.importorskip("pycolmap")
+    model = pycolmap.Reconstruction(str(folder))
+    assert len(model.images) == len(frames) and len(model.cameras) == 1
+    mesh, _ = read_mesh_glb(store_copy / EXPERIMENT / "meshes" / f"{track_id}.glb")
+    assert len(model.points3D) == min(len(mesh.vertices), 5000)

@@ -32,12 +32,13 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 import trimesh
+from scipy.spatial.transform import Rotation
 
 from fragtrack.camera import rig_to_camera
 from fragtrack.config import SfmConfig
 from fragtrack.errors import GeometryError, InputError
 from fragtrack.records import Camera
-from fragtrack.schema import TRACKS, conform
+from fragtrack.schema import SFM_POSES, TRACKS, conform
 from fragtrack.shape.hull import HullResult
 from fragtrack.shape.rotating.carving import carve, point_support
 from fragtrack.shape.rotating.sfm import SfmPoses, pinhole_crop, solve_poses
@@ -517,3 +518,25 @@ def rotating_row(
     row["mesh_file"] = f"meshes/{int(track_id)}.glb"
     row.update(spin_columns(result.spin))
     return row
+
+
+def sfm_poses_table(result: RotatingResult, experiment_id: str, track_id: int) -> pd.DataFrame:
+    """The :data:`~fragtrack.schema.SFM_POSES` rows of a reconstruction: per registered frame,
+    the rig-from-object pose of the mesh's frame."""
+    quaternions = Rotation.from_matrix(result.rig_from_object).as_quat()  # x, y, z, w
+    frame = pd.DataFrame(
+        {
+            "experiment_id": experiment_id,
+            "track_id": int(track_id),
+            "camera_id": result.camera_id,
+            "frame": np.asarray(result.frames, dtype=np.int64),
+            "tx_mm": result.centres_rig_mm[:, 0],
+            "ty_mm": result.centres_rig_mm[:, 1],
+            "tz_mm": result.centres_rig_mm[:, 2],
+            "qw": quaternions[:, 3],
+            "qx": quaternions[:, 0],
+            "qy": quaternions[:, 1],
+            "qz": quaternions[:, 2],
+        }
+    )
+    return conform(frame, SFM_POSES)
