@@ -106,16 +106,48 @@ def _to_gltf(points_mm: np.ndarray) -> np.ndarray:
     return np.asarray(points_mm, dtype=np.float64) @ (ROTATION_GLTF_FROM_RIG * SCALE_FROM_MM).T
 
 
-def _add_mesh(builder: GlbBuilder, mesh_mm: trimesh.Trimesh, name: str, extras: dict) -> dict:
-    """The glTF mesh of ``mesh_mm`` (object frame, mm) with its data in ``builder``."""
+def _add_mesh(
+    builder: GlbBuilder,
+    mesh_mm: trimesh.Trimesh,
+    name: str,
+    extras: dict,
+    vertex_grey: np.ndarray | None = None,
+) -> dict:
+    """The glTF mesh of ``mesh_mm`` (object frame, mm) with its data in ``builder``; with
+    ``vertex_grey`` ((N,) in [0, 1]) its vertices carry that grey as ``COLOR_0`` and the
+    primitive uses material 0 (:data:`TEXTURED_MATERIAL`)."""
     positions = builder.add(_to_gltf(mesh_mm.vertices), "VEC3", target=ARRAY_BUFFER, bounds=True)
     indices = builder.add(
         np.asarray(mesh_mm.faces, dtype=np.int64).reshape(-1),
         "SCALAR",
         target=ELEMENT_ARRAY_BUFFER,
     )
-    primitive = {"attributes": {"POSITION": positions}, "indices": indices, "mode": 4}
+    primitive: dict[str, Any] = {
+        "attributes": {"POSITION": positions},
+        "indices": indices,
+        "mode": 4,
+    }
+    if vertex_grey is not None:
+        grey = np.asarray(vertex_grey, dtype=np.float64)
+        if grey.shape != (len(mesh_mm.vertices),) or not np.all((grey >= 0) & (grey <= 1)):
+            raise InputError(
+                f"has shape {grey.shape}", field="vertex_grey", expected="(N,) values in [0, 1]"
+            )
+        colours = np.repeat(grey[:, None], 3, axis=1)
+        primitive["attributes"]["COLOR_0"] = builder.add(colours, "VEC3", target=ARRAY_BUFFER)
+        primitive["material"] = 0
     return {"name": name, "primitives": [primitive], "extras": extras}
+
+
+TEXTURED_MATERIAL = {
+    "name": "surface grey from the SfM images",
+    "pbrMetallicRoughness": {
+        "baseColorFactor": [1.0, 1.0, 1.0, 1.0],
+        "metallicFactor": 0.0,
+        "roughnessFactor": 1.0,
+    },
+}
+"""The material of a mesh with vertex colours: white, so the colours show as they are."""
 
 
 def _asset(extras: Mapping[str, Any]) -> dict[str, Any]:
@@ -129,6 +161,7 @@ def mesh_to_glb(
     experiment_id: str,
     method: str,
     extras: Mapping[str, Any] | None = None,
+    vertex_grey: np.ndarray | None = None,
 ) -> bytes:
     """GLB bytes of a mesh given in rig-frame millimetres (written in glTF's frame, metres).
 
@@ -143,6 +176,8 @@ def mesh_to_glb(
         How the mesh was made (e.g. ``"visual_hull_cones"``).
     extras : mapping, optional
         More JSON-serializable keys for the file's extras.
+    vertex_grey : (N,) ndarray, optional
+        Per-vertex grey in [0, 1] (the surface seen in the images), written as ``COLOR_0``.
 
     Returns
     -------
@@ -164,8 +199,10 @@ def mesh_to_glb(
         "scene": 0,
         "scenes": [{"name": experiment_id, "nodes": [0], "extras": info}],
         "nodes": [{"name": name, "mesh": 0, "extras": info}],
-        "meshes": [_add_mesh(builder, mesh_mm, name, info)],
+        "meshes": [_add_mesh(builder, mesh_mm, name, info, vertex_grey)],
     }
+    if vertex_grey is not None:
+        document["materials"] = [TEXTURED_MATERIAL]
     return builder.to_bytes(document)
 
 

@@ -43,6 +43,7 @@ from fragtrack.shape.rotating.reconstruct import (
     sfm_centre_rows,
     sfm_poses_table,
 )
+from fragtrack.shape.rotating.texture import vertex_grey
 from fragtrack.shape.rotating.turning import (
     area_screened,
     instant_frames,
@@ -153,6 +154,7 @@ def reconstruct_one(
             experiment_id=experiment.experiment_id,
             method="sfm_carving" if rotating is not None else f"visual_hull_{row['method']}",
             extras=extras,
+            vertex_grey=_surface_grey(experiment, rotating, cameras) if rotating else None,
         )
         written.update(outputs.write_mesh(track_id, glb))
     if rotating is not None:
@@ -182,6 +184,19 @@ def reconstruct_one(
     row.update(launch_columns(flight))
     row.update(uncertainty_columns(row))
     return row, written
+
+
+def _surface_grey(
+    experiment: Experiment, rotating: RotatingResult, cameras: dict[str, Camera]
+) -> np.ndarray | None:
+    """The carved mesh's per-vertex grey from the SfM camera's images; None (logged) when a
+    frame cannot be read."""
+    source = experiment.frames(rotating.camera_id)
+    try:
+        return vertex_grey(rotating, cameras[rotating.camera_id], source.read, source.bit_depth)
+    except FrameReadError as exc:
+        log.warning("no surface grey for the SfM mesh: %s", exc)
+        return None
 
 
 def _rotating(

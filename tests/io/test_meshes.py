@@ -12,6 +12,7 @@ import pytest
 import trimesh
 
 from fragtrack.errors import InputError
+from fragtrack.io.glb import accessor_array, read_glb
 from fragtrack.io.meshes import (
     SceneFragment,
     mesh_from_glb,
@@ -136,6 +137,30 @@ def test_fragment_glb_passes_the_khronos_validator(tmp_path):
     (report,) = validate(path)
     assert errors(report) == [] and report["issues"]["numWarnings"] == 0, report["issues"]
     assert report["info"]["totalTriangleCount"] == len(shape.mesh.faces)
+
+
+def test_a_textured_glb_carries_its_vertex_grey_and_passes_the_validator(tmp_path):
+    shape = rock(np.random.default_rng(5), 2500.0)
+    grey = np.linspace(0.0, 1.0, len(shape.mesh.vertices))
+    data = mesh_to_glb(
+        shape.mesh, fragment_id=5, experiment_id="exp-001", method="sfm_carving", vertex_grey=grey
+    )
+    path = tmp_path / "5.glb"
+    path.write_bytes(data)
+    (report,) = validate(path)
+    assert errors(report) == [] and report["issues"]["numWarnings"] == 0, report["issues"]
+    assert report["info"]["materialCount"] == 1
+    document, binary = read_glb(data)
+    colours = accessor_array(
+        document, binary, document["meshes"][0]["primitives"][0]["attributes"]["COLOR_0"]
+    )
+    assert np.allclose(colours, np.repeat(grey[:, None], 3, axis=1), atol=1e-6)
+    mesh, _ = mesh_from_glb(data)  # the mesh still reads back in the rig frame
+    assert np.allclose(mesh.vertices, shape.mesh.vertices, atol=1e-4)
+    with pytest.raises(InputError, match="vertex_grey"):
+        mesh_to_glb(
+            shape.mesh, fragment_id=5, experiment_id="e", method="m", vertex_grey=grey * 2.0
+        )
 
 
 def test_bad_input_is_a_clear_error(tmp_path):
