@@ -152,8 +152,10 @@ def _covariance(
     residual: np.ndarray,
     weights: np.ndarray,
 ) -> np.ndarray:
-    """HAC (Newey–West, Bartlett kernel) covariance of ``(p0, v0)``, the wobble frequency
-    counted as a parameter shared by the three axes (its uncertainty widens theirs)."""
+    """HAC (Newey–West, Bartlett kernel, degrees-of-freedom corrected) covariance of
+    ``(p0, v0)``, the wobble frequency counted as a parameter shared by the three axes (its
+    uncertainty widens theirs), scaled up to the independent-error covariance where that is
+    larger."""
     n, k = design.shape
     columns = 3 * k + (0 if omega is None else 1)
     jacobian = np.zeros((3, n, columns))
@@ -175,9 +177,13 @@ def _covariance(
         for step in range(1, lag + 1):
             gamma = scores[step:].T @ scores[:-step]
             meat += (1.0 - step / (lag + 1.0)) * (gamma + gamma.T)
-    full = bread @ meat @ bread
+    dof = max(3 * n - columns, 1)
     order = [axis * k for axis in range(3)] + [axis * k + 1 for axis in range(3)]
-    return full[np.ix_(order, order)]
+    hac = (bread @ meat @ bread * (3 * n / dof))[np.ix_(order, order)]
+    # never below the covariance of independent errors: Newey–West is biased low in tracks
+    # of a few hundred frames, and most so where the residual is nearly white
+    iid = (bread * float(np.sum((weights[:, None] * residual) ** 2)) / dof)[np.ix_(order, order)]
+    return hac * max(1.0, float(np.trace(iid) / np.trace(hac)))
 
 
 def _selection_spread(candidates: list[tuple], best: tuple) -> np.ndarray:
