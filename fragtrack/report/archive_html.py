@@ -88,11 +88,18 @@ def experiment_row(item: ArchiveExperiment) -> list[object]:
         with_uncertainty(weibull.shape, weibull.shape_sigma) if weibull else "",
         with_uncertainty(weibull.scale, weibull.scale_sigma) if weibull else "",
         with_uncertainty(grady.mean, grady.mean_sigma) if grady else "",
-        number(float(np.nanmedian(frame["equivalent_diameter_mm"]))),
-        number(float(np.nanmedian(frame["speed_launch_mm_s"])) * M_PER_MM),
+        number(_median(frame["equivalent_diameter_mm"])),
+        number(_median(frame["speed_launch_mm_s"]) * M_PER_MM),
         report,
         item.error,
     ]
+
+
+def _median(values: pd.Series) -> float:
+    """The median of the finite values (NaN when there are none, without numpy's warning)."""
+    finite = values.to_numpy(np.float64)
+    finite = finite[np.isfinite(finite)]
+    return float(np.median(finite)) if len(finite) else float("nan")
 
 
 def _compared(items: Sequence[ArchiveExperiment]) -> list[go.Figure]:
