@@ -61,5 +61,8 @@ def run(args: argparse.Namespace) -> int:
     print("== evaluate", flush=True)
     status |= main(["evaluate", "--store", str(store), "--truth", str(archive)])
     print(f"archive: {archive.resolve()}")
-    print(f"results: {store.resolve()}  (tables, meshes/*.glb, report.md per experiment)")
+    print(
+        f"results: {store.resolve()}  (tables, meshes/*.glb, scene.glb, report.html and "
+        "report.md per experiment)"
+    )
     return status
