@@ -34,12 +34,15 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import trimesh
 
 from benchmarks.shape_samples import make_sample, sample_row
 from fragtrack.io.atomic import write_text_atomic
-from fragtrack.shape.hull import rectangularity_gap_log
-from fragtrack.shape.prior import FEATURES, ShapePrior, calibrate, prior_to_json
+from fragtrack.shape.hull import fragment_hull, rectangularity_gap_log
+from fragtrack.shape.prior import FEATURES, ShapePrior, calibrate, prior_to_json, shipped_prior
+from fragtrack.shape.volume import estimate_volume
 from fragtrack.synth.shapes import SHAPE_KINDS
+from tests.shape.scenes import contours_of, perpendicular_rig
 
 VERSION = 3
 """The version this script calibrates (:data:`fragtrack.shape.prior.PRIOR_VERSION` once shipped)."""
@@ -148,14 +151,21 @@ def evaluate_groups(prior: ShapePrior, frame: pd.DataFrame) -> dict[str, dict[st
 
 
 def fit(
-    train: pd.DataFrame, features: tuple[str, ...], provenance: dict | None = None
+    train: pd.DataFrame,
+    features: tuple[str, ...],
+    provenance: dict | None = None,
+    *,
+    equal_groups: bool = True,
 ) -> ShapePrior:
     """Calibrate a prior on the ok rows of ``train``, every group of :func:`_group` (a family;
     boxes by orientation and rig, whose ratios differ most) with the same total weight, so
-    that the many cells and rocks do not outvote the rarer forms."""
+    that the many cells and rocks do not outvote the rarer forms (``equal_groups=False``:
+    every fragment the same weight)."""
     ok = train[train["status"] == "ok"]
     groups = _group(ok)
     weights = (len(ok) / groups.nunique()) / groups.map(groups.value_counts())
+    if not equal_groups:
+        weights[:] = 1.0
     return calibrate(
         [{name: row[f"feature_{name}"] for name in features} for _, row in ok.iterrows()],
         (ok["volume_true_mm3"] / ok["volume_bound_mm3"]).to_numpy(),
@@ -185,13 +195,19 @@ def needed_margin(prior: ShapePrior, frame: pd.DataFrame) -> np.ndarray:
     return np.asarray(margins)
 
 
-def family_margin(frame: pd.DataFrame, features: tuple[str, ...], level: float = 0.90) -> float:
+def family_margin(
+    frame: pd.DataFrame,
+    features: tuple[str, ...],
+    level: float = 0.90,
+    *,
+    equal_groups: bool = True,
+) -> float:
     """The log margin that makes the leave-one-family-out intervals of ``frame``'s families
     cover ``level`` of their fragments, every family weighted equally."""
     margins, weights = [], []
     for kind in sorted(frame["kind"].unique()):
         held = frame[frame["kind"] == kind]
-        prior = fit(frame[frame["kind"] != kind], features)
+        prior = fit(frame[frame["kind"] != kind], features, equal_groups=equal_groups)
         needed = needed_margin(prior, held)
         margins.append(needed)
         weights.append(np.full(len(needed), 1.0 / max(len(needed), 1)))
@@ -199,6 +215,20 @@ def family_margin(frame: pd.DataFrame, features: tuple[str, ...], level: float =
     order = np.argsort(margin)
     cumulative = np.cumsum(weight[order]) / weight.sum()
     return float(margin[order][np.searchsorted(cumulative, level)])
+
+
+def paper_box_ratio(prior: ShapePrior) -> float:
+    """Estimate / true volume of the paper's case (issue 5, as ``tests/shape/test_volume.py``):
+    a 10×8×6 mm box facing both cameras of an exactly perpendicular rig at 300 mm, seen in 5
+    frames of a 20 mm diagonal track."""
+    cameras = perpendicular_rig(300.0, 1024 * 300.0 / 120.0)
+    box = trimesh.creation.box((10.0, 8.0, 6.0))
+    direction = np.ones(3) / np.sqrt(3.0)
+    positions = {
+        f: np.array([0.0, 0.0, 300.0]) + (f / 4 - 0.5) * 20.0 * direction for f in range(5)
+    }
+    hull = fragment_hull(contours_of(cameras, box, positions), cameras, positions)
+    return float(estimate_volume(hull, prior).volume_mm3 / box.volume)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -216,6 +246,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--rows", default="", help="folder for CSV caches of the sample rows")
     parser.add_argument(
         "--subsample", default="", help="comma-separated training sizes to refit on (checks)"
+    )
+    parser.add_argument(
+        "--unweighted",
+        action="store_true",
+        help="every fragment the same weight (the comparison; write it elsewhere with --output)",
     )
     parser.add_argument("--output", default=str(OUTPUT))
     args = parser.parse_args(argv)
@@ -285,9 +320,12 @@ def main(argv: list[str] | None = None) -> int:
             PRECISE_VALIDATE_SEED + args.validate_precise - 1,
         ],
     }
-    margin = family_margin(ok, features)
+    equal = not args.unweighted
+    margin = family_margin(ok, features, equal_groups=equal)
     provenance["interval_margin"] = "leave-one-family-out, every family weighted equally"
-    prior = dataclasses.replace(fit(train, features, provenance), interval_margin=margin)
+    prior = dataclasses.replace(
+        fit(train, features, provenance, equal_groups=equal), interval_margin=margin
+    )
     held_out = evaluate_groups(prior, check)
     in_sample = evaluate(prior, train)
     provenance.update(validation=held_out, training_fit=in_sample)
@@ -299,6 +337,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"training fit: {in_sample}")
     for name, figures in held_out.items():
         print(f"held out {name}: {figures}")
+    print(f"paper box case (estimate / true volume): {paper_box_ratio(prior):.4f}")
+    earlier = shipped_prior(VERSION - 1)
+    for name, figures in evaluate_groups(earlier, check).items():
+        print(
+            f"held out {name}, version {earlier.version}: median |error| "
+            f"{figures['estimate_median_abs_error_pct']:.1f} %, interval coverage "
+            f"{figures['interval_coverage']:.2f}"
+        )
     ratio = ok["volume_true_mm3"] / ok["volume_bound_mm3"]
     print(
         f"true/hull ratio: median {ratio.median():.3f}, 5-95 % {ratio.quantile(0.05):.3f}-"

@@ -25,6 +25,7 @@ import numpy as np
 from fragtrack.camera import pixels_to_normalized, rig_to_camera
 from fragtrack.errors import InputError
 from fragtrack.records import Camera
+from fragtrack.shape.rotating.spin import spin_columns
 
 GRID = 48
 """Raster cells across the common frame of the silhouettes."""
@@ -242,11 +243,8 @@ def period_columns(period: SilhouettePeriod) -> dict[str, float | str]:
     """The FRAGMENTS spin columns of a silhouette period (source ``"silhouettes"``; the axis
     is not known from it)."""
     return {
+        **spin_columns(None),
         "spin_source": "silhouettes",
         "spin_rad_s": period.rate_rad_s,
         "spin_sigma_rad_s": period.rate_sigma_rad_s,
-        "spin_axis_x": float("nan"),
-        "spin_axis_y": float("nan"),
-        "spin_axis_z": float("nan"),
-        "spin_axis_sigma_deg": float("nan"),
     }
