@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from fragtrack.commands.train_maskrcnn import loss_reporter
 from fragtrack.config import MaskRCNNConfig, MaskRCNNTrainConfig, SegmentationConfig, SynthConfig
+from fragtrack.errors import GeometryError
 from fragtrack.io.maskrcnn_weights import read_weights, write_weights
 from fragtrack.segmentation import build_background
 from fragtrack.segmentation.background import segment_frame
@@ -46,6 +47,9 @@ from fragtrack.segmentation.maskrcnn import (
 from fragtrack.synth.experiment import plan_experiment, render_background, render_frame
 
 _SCENARIOS = ("overlap", "shadow", "clean")
+_TRAIN_SCENARIOS = ("overlap", "shadow", "dust", "clean")
+_TRAIN_SHAPES = ("voronoi_cell", "rock", "lumpy", "shard")
+"""Training shape families; ``flake`` and ``concave`` are kept for testing on unseen shapes."""
 _MIN_AREA_PX = 20
 _TRAIN_SEED = 50_000
 _TEST_SEED = 70_000
@@ -56,11 +60,30 @@ def _frames(plan_frames: int, count: int, offset: int) -> list[int]:
     return [int(step * i + offset % max(1, int(step))) for i in range(count)]
 
 
-def _views(seed: int, scenario: str, frames: int):  # type: ignore[no-untyped-def]
-    """(plan, camera_id, background model, [rendered frames])."""
-    plan = plan_experiment(
-        f"m{seed}", SynthConfig(fragments=5, frames=500, size_px=1024, scenario=scenario), seed
+def varied_config(seed: int, scenario: str) -> SynthConfig:
+    """A training plan's settings: the rig, bit depth and shape family drawn from ``seed``, so
+    that the network does not learn one working distance, lens or sensor."""
+    rng = np.random.default_rng(seed)
+    field_of_view = float(rng.uniform(90.0, 200.0))
+    volume_scale = (field_of_view / SynthConfig().field_of_view_mm) ** 3
+    return SynthConfig(
+        fragments=5,
+        frames=500,
+        size_px=1024,
+        scenario=scenario,
+        bit_depth=int(rng.choice([8, 12, 16])),
+        working_distance_mm=float(rng.uniform(250.0, 700.0)),
+        field_of_view_mm=field_of_view,
+        volume_range_mm3=(100.0 * volume_scale, 20_000.0 * volume_scale),
+        shape_kinds=(str(rng.choice(_TRAIN_SHAPES)),),
     )
+
+
+def _views(seed: int, scenario: str, frames: int, config: SynthConfig | None = None):  # type: ignore[no-untyped-def]
+    """(plan, camera_id, background model, [rendered frames])."""
+    if config is None:
+        config = SynthConfig(fragments=5, frames=500, size_px=1024, scenario=scenario)
+    plan = plan_experiment(f"m{seed}", config, seed)
     for camera in plan.rig.cameras:
         background = np.stack([render_background(plan, camera.camera_id, i) for i in range(4)])
         model = build_background(background, bit_depth=plan.config.bit_depth)
@@ -68,13 +91,31 @@ def _views(seed: int, scenario: str, frames: int):  # type: ignore[no-untyped-de
         yield plan, camera.camera_id, model, rendered
 
 
+def _varied_views(seed: int, scenario: str, frames: int):  # type: ignore[no-untyped-def]
+    """:func:`_views` of a varied plan; a draw whose fragments do not fit its working volume
+    is drawn again (the rig and shapes only; the plan's seed stays)."""
+    for attempt in range(5):
+        synth = varied_config(seed + 1_000_000 * attempt, scenario)
+        try:
+            plan_experiment(f"m{seed}", synth, seed)
+        except GeometryError:
+            continue
+        yield from _views(seed, scenario, frames, synth)
+        return
+    raise GeometryError(f"no varied plan of seed {seed} fits its working volume")
+
+
 def build_crops(
-    plans: int, frames: int, config: MaskRCNNConfig, first_seed: int = _TRAIN_SEED
+    plans: int,
+    frames: int,
+    config: MaskRCNNConfig,
+    first_seed: int = _TRAIN_SEED,
+    scenarios: tuple[str, ...] = _TRAIN_SCENARIOS,
 ) -> tuple[list, dict]:
-    crops, counts = [], {s: 0 for s in _SCENARIOS}
+    crops, counts = [], {s: 0 for s in scenarios}
     for i in tqdm(range(plans), desc="training plans"):
-        scenario = _SCENARIOS[i % len(_SCENARIOS)]
-        for _, _, model, rendered in _views(first_seed + i, scenario, frames):
+        scenario = scenarios[i % len(scenarios)]
+        for _, _, model, rendered in _varied_views(first_seed + i, scenario, frames):
             for r in rendered:
                 new = training_crops(r.image, r.mask, model, SegmentationConfig(), config)
                 counts[scenario] += len(new)
@@ -162,6 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train-seed", type=int, default=_TRAIN_SEED)
     parser.add_argument("--score", type=float, default=MaskRCNNConfig().score)
     parser.add_argument("--scenarios", default=",".join(_SCENARIOS))
+    parser.add_argument("--train-scenarios", default=",".join(_TRAIN_SCENARIOS))
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     config = replace(MaskRCNNConfig(), score=args.score)
@@ -169,7 +211,13 @@ def main(argv: list[str] | None = None) -> int:
         start = time.time()
         if args.train_seed + args.train_plans > _TEST_SEED:
             parser.error("training seeds would reach the test seeds")
-        crops, counts = build_crops(args.train_plans, args.frames, config, args.train_seed)
+        crops, counts = build_crops(
+            args.train_plans,
+            args.frames,
+            config,
+            args.train_seed,
+            tuple(args.train_scenarios.split(",")),
+        )
         print(
             f"{len(crops)} crops ({counts}), {sum(len(c.masks) for c in crops)} instances, "
             f"{time.time() - start:.0f} s"
@@ -190,7 +238,8 @@ def main(argv: list[str] | None = None) -> int:
             f"loss first 50 {np.mean(losses[:50]):.3f}, last 50 {np.mean(losses[-50:]):.3f}"
         )
         training = {
-            "source": "synthetic plans",
+            "source": "synthetic plans (benchmarks.bench_maskrcnn.varied_config)",
+            "scenarios": args.train_scenarios,
             "initial_weights": f"{args.init} (sha256 {earlier.digest})" if args.init else "none",
             "plans": args.train_plans,
             "seed_first": args.train_seed,

@@ -259,8 +259,8 @@ def training_crops(
 
 
 def _augment(crop: TrainingCrop, rng: np.random.Generator) -> tuple[torch.Tensor, dict]:
-    """Flips, quarter turns and a brightness and contrast change (the paper's augmentations,
-    with rotations by multiples of 90° so that the pixel grid stays exact)."""
+    """The paper's augmentations: flips, rotations (by multiples of 90° so that the pixel grid
+    stays exact), brightness, contrast and sharpness."""
     image, masks = crop.image, crop.masks
     turns = int(rng.integers(4))
     if turns:
@@ -269,8 +269,10 @@ def _augment(crop: TrainingCrop, rng: np.random.Generator) -> tuple[torch.Tensor
         image, masks = image.flip(2), masks.flip(2)
     gain = float(rng.uniform(0.8, 1.25))
     contrast = float(rng.uniform(0.85, 1.15))
-    frame = image[1] + image[2] * contrast
-    image = torch.stack([frame, image[1], frame - image[1]]) * gain
+    sharpness = float(rng.uniform(-0.6, 0.6))
+    frame = _sharpen(image[1] + image[2] * contrast, sharpness)
+    background = _sharpen(image[1], sharpness)
+    image = torch.stack([frame, background, frame - background]) * gain
     boxes = []
     for m in masks:
         rows = torch.nonzero(m.any(dim=1)).flatten()
@@ -282,6 +284,16 @@ def _augment(crop: TrainingCrop, rng: np.random.Generator) -> tuple[torch.Tensor
         "masks": masks.contiguous(),
     }
     return image.contiguous(), target
+
+
+def _sharpen(channel: torch.Tensor, amount: float) -> torch.Tensor:
+    """Unsharp masking of an (h, w) channel: ``amount`` > 0 sharpens, < 0 blurs (towards a
+    3 × 3 binomial blur at −1), as a lens focused better or worse would."""
+    kernel = torch.tensor([1.0, 2.0, 1.0]) / 4.0
+    kernel = (kernel[:, None] * kernel[None, :]).to(channel)
+    padded = torch.nn.functional.pad(channel[None, None], (1, 1, 1, 1), mode="replicate")
+    blurred = torch.nn.functional.conv2d(padded, kernel[None, None])[0, 0]
+    return channel + amount * (channel - blurred)
 
 
 def train(
