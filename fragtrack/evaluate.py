@@ -11,6 +11,11 @@ silhouettes of a frame are paired by a Hungarian assignment on centroid distance
 allowed within ``max(3 px, 0.5·sqrt(area))`` (half the fragment's linear size). Precision =
 pairs / detections, recall = pairs / counted true fragments.
 
+Mask and box AP (the paper's mAP): where true instance label images are known, the
+detections of those frames against them with ``pycocotools``
+(:mod:`fragtrack.segmentation.average_precision`), fragments under ``min_area_px`` being
+crowd regions.
+
 Tracking: the objects of a frame are the fragments counted in *both* cameras (3D needs two
 views); the hypotheses are the tracks' rows of that frame. Distances are 3D, in mm, between
 the track's filtered position and the true centre of mass, gated at ``max(gate_mm, 0.5·d_eq)``.
@@ -34,7 +39,7 @@ track that matched it in most frames; over the frames where that track was measu
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
 import motmetrics as mm
@@ -43,6 +48,7 @@ import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
 from fragtrack.errors import InputError
+from fragtrack.segmentation.average_precision import AveragePrecision, average_precision
 from fragtrack.tracking.motion import fit_acceleration
 
 _POSITION = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
@@ -142,6 +148,30 @@ def detection_counts(
             counted_detections += int((~ignore).sum())
         results.append(DetectionCounts(camera_id, paired, counted_detections, len(theirs)))
     return results
+
+
+def detection_average_precision(
+    detections: pd.DataFrame,
+    truth: Mapping[tuple[str, int], np.ndarray],
+    *,
+    min_area_px: float = 20.0,
+) -> AveragePrecision:
+    """Mask and box AP of a run's detections in the frames of ``truth`` (module docstring).
+
+    Parameters
+    ----------
+    detections : pandas.DataFrame
+        The run's ``detections`` table.
+    truth : mapping of (camera_id, frame) to (H, W) ndarray
+        True instance label images; only these frames are scored.
+    min_area_px : float
+        True fragments of a smaller visible area are neither found nor missed.
+    """
+    per_frame = {
+        (str(camera_id), int(frame)): rows.to_dict("records")
+        for (camera_id, frame), rows in detections.groupby(["camera_id", "frame"])
+    }
+    return average_precision(per_frame, truth, min_area_px=min_area_px)
 
 
 def tracking_objects(

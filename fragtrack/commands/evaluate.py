@@ -1,4 +1,9 @@
-"""``fragtrack evaluate --store DIR --truth ARCHIVE``: a run's results against ground truth."""
+"""``fragtrack evaluate --store DIR --truth ARCHIVE``: a run's results against ground truth.
+
+Where the truth archive holds true instance label images (``ground_truth/masks/<camera>/``),
+the stored detections of those frames also get the mask and box AP of the paper
+(``mask_ap50``, ``mask_ap``, ``box_ap50``, ``box_ap`` in each experiment's ``detection``).
+"""
 
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ import trimesh
 from fragtrack.errors import ArchiveError, StoreError
 from fragtrack.evaluate import (
     DetectionCounts,
+    detection_average_precision,
     detection_counts,
     evaluate_tracking,
     mesh_agreement,
@@ -22,7 +28,9 @@ from fragtrack.evaluate import (
     shape_pairs,
     summarize_fragments,
 )
+from fragtrack.io.annotations import LabelImages, truth_masks
 from fragtrack.io.archive import discover_experiments, open_experiment
+from fragtrack.io.experiment import Experiment
 from fragtrack.io.ground_truth import GroundTruth, read_ground_truth
 from fragtrack.io.meshes import mesh_from_glb
 from fragtrack.io.store import ArtifactStore
@@ -63,6 +71,34 @@ def _pooled_by_camera(counts: list[DetectionCounts]) -> list[DetectionCounts]:
         total[1] += c.detections
         total[2] += c.truths
     return [DetectionCounts(camera_id, *totals) for camera_id, totals in pooled.items()]
+
+
+def _true_label_images(experiment: Experiment) -> LabelImages:
+    """The true label images of the experiment's frames (none without ``ground_truth/masks``)."""
+    paths, shapes = {}, {}
+    frames = set(experiment.frame_numbers)
+    for camera_id in experiment.camera_ids:
+        masks = {
+            n: path for n, path in truth_masks(experiment.folder, camera_id).items() if n in frames
+        }
+        if masks:
+            shapes[camera_id] = experiment.frames(camera_id).read(next(iter(masks))).shape[:2]
+            paths.update({(camera_id, n): path for n, path in masks.items()})
+    return LabelImages(paths, shapes)
+
+
+def _average_precision_block(
+    detections: pd.DataFrame, truth: LabelImages, min_area_px: float
+) -> dict[str, Any]:
+    ap = detection_average_precision(detections, truth, min_area_px=min_area_px)
+    return {
+        "mask_ap50": ap.mask_ap50,
+        "mask_ap": ap.mask_ap,
+        "box_ap50": ap.box_ap50,
+        "box_ap": ap.box_ap,
+        "ap_frames": ap.frames,
+        "ap_fragments": ap.fragments,
+    }
 
 
 def _tracking_block(mot: pd.Series, fragments: pd.DataFrame) -> dict[str, Any]:
@@ -170,6 +206,11 @@ def evaluate_archive(
             "detection": _detection_block(counts),
             "tracking_fragments": tracking.fragments.to_dict("records"),
         }
+        true_labels = _true_label_images(experiment)
+        if len(true_labels):
+            experiments[experiment.experiment_id]["detection"].update(
+                _average_precision_block(detections, true_labels, min_area_px)
+            )
         pairs = _shape_rows(store, experiment.experiment_id, truth, tracks, tracking.owner)
         if pairs is not None:
             all_shapes.append(pairs)
@@ -205,7 +246,8 @@ def _print_table(result: dict[str, Any]) -> None:
     header = (
         f"{'experiment':<12} {'prec':>6} {'recall':>6} {'MOTA':>6} {'IDF1':>6} {'IDsw':>4} "
         f"{'RMSE mm':>8} {'jitter mm':>9} {'offset %':>8} {'v err %':>7} {'g err %':>7} "
-        f"{'flight v %':>10} {'launch ±2σ':>10}"
+        f"{'flight v %':>10} {'launch ±2σ':>10} {'mask AP50':>9} {'mask AP':>7} "
+        f"{'box AP50':>8} {'box AP':>6}"
     )
     print(header)
 
@@ -220,7 +262,8 @@ def _print_table(result: dict[str, Any]) -> None:
             f"{f(t['position_jitter_mm'], 4):>9} {f(t['centroid_offset_pct'], 2):>8} "
             f"{f(t['velocity_error_pct'], 2):>7} {f(t['gravity_error_pct'], 2):>7} "
             f"{f(t.get('flight_velocity_error_pct'), 3):>10} "
-            f"{f(t.get('launch_within_2_sigma'), 2):>10}"
+            f"{f(t.get('launch_within_2_sigma'), 2):>10} {f(d.get('mask_ap50')):>9} "
+            f"{f(d.get('mask_ap')):>7} {f(d.get('box_ap50')):>8} {f(d.get('box_ap')):>6}"
         )
     shape = result["overall"].get("shape")
     if shape:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import cv2
@@ -110,3 +111,31 @@ def read_labels(source: LabelSource | str | os.PathLike[str], shape: tuple[int, 
             expected=f"the frame's size {shape[1]}×{shape[0]} px",
         )
     return image.astype(np.int32)
+
+
+class LabelImages(Mapping[tuple[str, int], np.ndarray]):
+    """(camera_id, frame) → label image, each read when asked for: a run's would not fit in
+    memory.
+
+    Parameters
+    ----------
+    paths : mapping of (camera_id, frame) to Path
+        The label images.
+    shapes : mapping of str to (int, int)
+        Each camera's frame size (height, width), checked on read.
+    """
+
+    def __init__(
+        self, paths: Mapping[tuple[str, int], Path], shapes: Mapping[str, tuple[int, int]]
+    ) -> None:
+        self._paths = dict(paths)
+        self._shapes = dict(shapes)
+
+    def __getitem__(self, key: tuple[str, int]) -> np.ndarray:
+        return read_labels(self._paths[key], self._shapes[key[0]])
+
+    def __iter__(self) -> Iterator[tuple[str, int]]:
+        return iter(self._paths)
+
+    def __len__(self) -> int:
+        return len(self._paths)

@@ -8,9 +8,11 @@ true fragments found and nothing false gives AP 51/101, not 0.5.
 Ground truth is each frame's label image (0 background, ``k`` the visible pixels of fragment
 ``k``). A fragment smaller than ``min_area_px`` is a *crowd* region: a detection on it is
 neither right nor wrong. A detection is its ``contour_uv_px`` outline (OpenCV pixels), filled
-as a COCO polygon: a pixel is in when its centre lies inside. Its ``score`` orders the
-detections; background subtraction's detections have none (NaN or missing) and count as 1.0.
-The box of either is the box of its mask.
+as a COCO polygon: a pixel is in when its centre lies inside. Its ``score`` (the network's
+probability) orders the detections. Background subtraction gives no probability (its
+``score`` is a contrast over noise, on another scale): its detections (``method`` =
+``background``) count as 1.0, as do those with a NaN or missing score, and tied scores keep
+the order of the frames. The box of either is the box of its mask.
 """
 
 from __future__ import annotations
@@ -81,7 +83,7 @@ def contour_mask(flat: Any, shape: tuple[int, int]) -> np.ndarray:
 
 def _score(row: Mapping[str, Any]) -> float:
     score = row.get("score")
-    if score is None or not np.isfinite(float(score)):
+    if row.get("method") == "background" or score is None or not np.isfinite(float(score)):
         return 1.0
     return float(score)
 
