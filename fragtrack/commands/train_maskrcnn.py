@@ -1,10 +1,12 @@
 """``fragtrack train-maskrcnn ARCHIVE... --out W.pt``: train the fragment Mask R-CNN.
 
-Every experiment below the archive folders that has label images (``annotations/<camera>/`` or
-a synthetic experiment's ``ground_truth/masks/<camera>/``, :mod:`fragtrack.io.annotations`)
-gives training crops from up to ``--frames-per-camera`` of its labelled frames per camera;
-the others are listed and skipped. Use the weights with ``fragtrack run --maskrcnn W.pt`` (or
-``segmentation: {method: maskrcnn, maskrcnn: {weights: W.pt}}`` in the run's YAML).
+Every experiment below the archive folders that has labels (label images or COCO files in
+``annotations/<camera>/``, or a synthetic experiment's ``ground_truth/masks/<camera>/``,
+:mod:`fragtrack.io.annotations`) gives training crops from up to ``--frames-per-camera`` of
+its labelled frames per camera; the others are listed and skipped, and so is a camera whose
+label files cannot be read (the error names the file and field). Use the weights with
+``fragtrack run --maskrcnn W.pt`` (or ``segmentation: {method: maskrcnn, maskrcnn: {weights:
+W.pt}}`` in the run's YAML).
 """
 
 from __future__ import annotations
@@ -105,16 +107,20 @@ def run(args: argparse.Namespace) -> int:
     for folder in tqdm(folders, desc="labelled frames", file=sys.stderr, disable=args.quiet):
         try:
             experiment = open_experiment(folder)
-            frames = 0
-            for camera_id in experiment.camera_ids:
-                new, picks = maskrcnn_training_crops(
-                    experiment, camera_id, config.frames_per_camera, settings.segmentation
-                )
-                crops.extend(new)
-                frames += len(picks)
         except FragtrackError as exc:  # one bad experiment does not stop the training
             print(f"skipped: {folder}: {exc}", file=sys.stderr)
             continue
+        frames = 0
+        for camera_id in experiment.camera_ids:
+            try:
+                new, picks = maskrcnn_training_crops(
+                    experiment, camera_id, config.frames_per_camera, settings.segmentation
+                )
+            except FragtrackError as exc:  # nor does a bad label file of one camera
+                print(f"skipped: {folder} camera {camera_id}: {exc}", file=sys.stderr)
+                continue
+            crops.extend(new)
+            frames += len(picks)
         if frames:
             used.append(f"{experiment.id} ({frames} frames)")
         else:
