@@ -283,6 +283,18 @@ def _subsample(values: np.ndarray) -> np.ndarray:
     return values
 
 
+def _median_sign(values: np.ndarray) -> float:
+    """The sign (+1 or −1, +1 for 0) of the median of :func:`_subsample` of ``values``,
+    decided by counting the negative values unless the two middle values straddle zero."""
+    sample = _subsample(values)
+    negative, n = int(np.count_nonzero(sample < 0)), len(sample)
+    if 2 * negative < n - 1 or (n % 2 and 2 * negative == n - 1):
+        return 1.0
+    if 2 * negative > n:
+        return -1.0
+    return 1.0 if float(np.median(sample)) >= 0 else -1.0
+
+
 def measure_component(
     frame: np.ndarray,
     model: BackgroundModel,
@@ -296,21 +308,50 @@ def measure_component(
     """Detections (usually one) of the component ``label`` with bounding box ``(x, y, w, h)``;
     none when it has fewer than ``min_pixels``. ``split=False`` keeps the component one
     detection (an instance's share of a component, :mod:`.maskrcnn`)."""
+    rx0, ry0, rx1, ry1 = _roi(box, frame.shape)
+    labels_roi = labels[ry0:ry1, rx0:rx1]
+    return _measure(
+        frame, model, labels_roi == label, labels_roi == 0, (rx0, ry0), box, config, split=split
+    )
+
+
+def _roi(box: tuple[int, int, int, int], shape: tuple[int, ...]) -> tuple[int, int, int, int]:
+    """``(x0, y0, x1, y1)`` of a component's box ``(x, y, w, h)`` padded, within the frame."""
+    x0, y0, w, h = box
+    return (
+        max(x0 - _ROI_PAD_PX, 0),
+        max(y0 - _ROI_PAD_PX, 0),
+        min(x0 + w + _ROI_PAD_PX, shape[1]),
+        min(y0 + h + _ROI_PAD_PX, shape[0]),
+    )
+
+
+def _measure(
+    frame: np.ndarray,
+    model: BackgroundModel,
+    inside: np.ndarray,
+    free: np.ndarray,
+    corner: tuple[int, int],
+    box: tuple[int, int, int, int],
+    config: SegmentationConfig,
+    *,
+    split: bool,
+) -> list[dict[str, object]]:
+    """:func:`measure_component` of the component ``inside`` (bool, on the padded box whose
+    top-left pixel is ``corner``), ``free`` marking the box's pixels of no component."""
     height, width = frame.shape
     x0, y0, w, h = box
-    rx0, ry0 = max(x0 - _ROI_PAD_PX, 0), max(y0 - _ROI_PAD_PX, 0)
-    rx1, ry1 = min(x0 + w + _ROI_PAD_PX, width), min(y0 + h + _ROI_PAD_PX, height)
-    labels_roi = labels[ry0:ry1, rx0:rx1]
-    inside = labels_roi == label
+    rx0, ry0 = corner
+    ry1, rx1 = ry0 + inside.shape[0], rx0 + inside.shape[1]
     count = int(np.count_nonzero(inside))
     if count < config.min_pixels:
         return []
     component = inside.view(np.uint8)
     # The component and a 2 px ring of background around it (never another component).
-    region = cv2.dilate(component, _DILATE, iterations=2).astype(bool) & (
-        inside | (labels_roi == 0)
-    )
-    signed = frame[ry0:ry1, rx0:rx1].astype(np.float32) - model.background[ry0:ry1, rx0:rx1]
+    region = cv2.dilate(component, _DILATE, iterations=2).view(bool) & (inside | free)
+    frame_roi = frame[ry0:ry1, rx0:rx1]
+    signed = cv2.subtract(frame_roi, model.background[ry0:ry1, rx0:rx1], dtype=cv2.CV_32F)
+    inside_values = signed[inside]
     if config.polarity == "dark":
         diff = -signed
     elif config.polarity == "bright":
@@ -319,15 +360,16 @@ def measure_component(
         # Either polarity: |difference| on the component, which may be partly darker and
         # partly brighter; outside it the difference with the component's dominant sign, so
         # that the noise of the background ring stays zero-mean in the moments below.
-        dominant = 1.0 if float(np.median(_subsample(signed[inside]))) >= 0 else -1.0
-        diff = np.where(inside, np.abs(signed), dominant * signed)
+        diff = signed.copy() if _median_sign(inside_values) >= 0 else -signed
+        np.abs(diff, out=diff, where=inside)
     # The fragment's own contrast: the median over its core (the component less its rim), so
     # that edge pixels, which are partly background, do not pull it down.
-    core = cv2.erode(component, _DILATE).astype(bool)
+    core = cv2.erode(component, _DILATE).view(bool)
     core_values = _subsample(diff[core])
     level = float(np.median(core_values)) if len(core_values) else float(diff[inside].max())
     if level > 0:
-        coverage = np.where(region, diff / level, 0.0)
+        coverage = np.zeros_like(diff)
+        np.divide(diff, level, out=coverage, where=region)
         pieces = _pieces(coverage, region, inside, config) if split else [region]
         # Area and centroid are the moments of the coverage estimate: the core counts as
         # covered, the rim and the ring with their unclipped difference / level (zero-mean
@@ -336,14 +378,14 @@ def measure_component(
         coverage[core] = 1.0
     else:
         coverage, pieces = np.where(inside, 1.0, 0.0), [region]
-    frame_roi = frame[ry0:ry1, rx0:rx1]
     rows = []
     for piece in pieces:
-        mine = np.where(piece, coverage, 0.0)
+        # The coverage is zero outside the region already: the whole region needs no copy.
+        mine = coverage if piece is region else np.where(piece, coverage, 0.0)
         contour = (
             outer_contour(np.clip(mine, 0.0, 1.0), config.contour_level) if level > 0 else None
         )
-        pixels = inside & piece
+        pixels = inside if piece is region else inside & piece
         if len(pieces) == 1:
             box = (x0, y0, x0 + w - 1, y0 + h - 1)
             n_pixels = count
@@ -364,7 +406,7 @@ def measure_component(
             contour = contour + np.array([rx0, ry0], dtype=np.float64)
         else:
             contour = np.empty((0, 2))
-        contrast = float(signed[pixels].mean())
+        contrast = float((inside_values if pixels is inside else signed[pixels]).mean())
         rows.append(
             {
                 "u_px": u,
@@ -393,12 +435,36 @@ def segment_frame(
 ) -> list[dict[str, object]]:
     """Detections of one (H, W) frame as row mappings (without the identifying columns)."""
     mask = foreground_mask(frame, model, config)
-    _, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
+    outlines, hierarchy = cv2.findContours(mask, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    found = []
+    for outline, link in zip(outlines, hierarchy[0] if hierarchy is not None else [], strict=True):
+        box = tuple(int(b) for b in cv2.boundingRect(outline))
+        if link[3] >= 0 or box[2] * box[3] < config.min_pixels:  # a hole, or too small
+            continue
+        # A component lies in its box: labelling the padded box alone finds all of it.
+        rx0, ry0, rx1, ry1 = _roi(box, frame.shape)
+        mask_roi = mask[ry0:ry1, rx0:rx1]
+        _, labels = cv2.connectedComponents(mask_roi, connectivity=8, ltype=cv2.CV_32S)
+        u, v = outline[0, 0]
+        inside = labels == labels[v - ry0, u - rx0]
+        order = _label_order(inside, box[1], (rx0, ry0))
+        found.append((order, box, inside, mask_roi == 0, (rx0, ry0)))
+    found.sort(key=lambda item: item[0])
     rows = []
-    for label, box in component_boxes(mask, labels):
-        if box[2] * box[3] >= config.min_pixels:
-            rows.extend(measure_component(frame, model, labels, label, box, config))
+    for _, box, inside, free, corner in found:
+        rows.extend(_measure(frame, model, inside, free, corner, box, config, split=True))
     return rows
+
+
+def _label_order(inside: np.ndarray, top_row: int, corner: tuple[int, int]) -> tuple[int, int]:
+    """The rank of a component (``inside``, its box's top row ``top_row``, the padded box's
+    top-left pixel ``corner``) in the labels of ``cv2.connectedComponents`` on the whole
+    frame: the raster order of its first 2 × 2 block of pixels (rows 2k, 2k + 1, columns
+    2j, 2j + 1), the labelling's unit of scan. Detections keep that order."""
+    rx0, ry0 = corner
+    block_row = top_row // 2
+    top = inside[top_row - ry0 : 2 * block_row + 2 - ry0]
+    return block_row, (int(np.flatnonzero(top.any(axis=0))[0]) + rx0) // 2
 
 
 def component_boxes(

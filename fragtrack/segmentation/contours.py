@@ -14,10 +14,11 @@ centre of the top-left pixel), closed implicitly (the last vertex connects to th
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
-from skimage import measure
 
 from fragtrack.errors import InputError
+from fragtrack.segmentation.isolines import find_closed_contours
 
 
 def polygon_area(contour: np.ndarray) -> float:
@@ -74,14 +75,16 @@ def outer_contour(soft: np.ndarray, level: float = 0.5) -> np.ndarray | None:
         area among the three longest (holes and small islands are dropped), without repeating
         the first vertex; None when the map has no iso-line at ``level``.
     """
-    soft = np.asarray(soft, dtype=np.float64)
+    soft = np.asarray(soft)
+    if soft.dtype != np.float32:  # float32 maps stay float32: the iso-lines are the same
+        soft = soft.astype(np.float64, copy=False)
     if soft.ndim != 2:
         raise InputError(f"has shape {soft.shape}", field="soft", expected="shape (H, W)")
     if not 0.0 < level < 1.0:
         raise InputError(f"is {level}", field="level", expected="0 < level < 1")
     # A zero border makes every iso-line closed, also for objects that touch the map's edge.
-    padded = np.pad(soft, 1, mode="constant", constant_values=0.0)
-    contours = measure.find_contours(padded, level)
+    padded = cv2.copyMakeBorder(soft, 1, 1, 1, 1, cv2.BORDER_CONSTANT, value=0.0)
+    contours = find_closed_contours(padded, level)
     if not contours:
         return None
     # An outer boundary is longer than the holes it encloses; other islands of the map are
