@@ -114,13 +114,17 @@ class MaskRCNNConfig(Checked):
         "mask_threshold": (0, 1),
         "edge_probability": (0, 1),
         "keep_iou": (0, 1),
+        "gate_solidity": (0, 1),
+        "gate_smooth_fraction": (0, 1),
+        "smooth_energy": (1, None),
         "crop_pad_px": (0, None),
         "batch_size": (1, None),
         "threads": (1, None),
     }
 
     weights: str | None = None
-    """The weights file written by ``fragtrack train-maskrcnn`` (needed for method maskrcnn)."""
+    """The weights file written by ``fragtrack train-maskrcnn``; unset or ``default``: the
+    weights shipped with fragtrack (``docs/maskrcnn.md``)."""
     score: float = 0.5
     """Smallest instance score kept."""
     mask_threshold: float = 0.5
@@ -131,6 +135,15 @@ class MaskRCNNConfig(Checked):
     keep_iou: float = 0.85
     """One instance whose mask covers the component at least this well (IoU) keeps the
     component's background detection."""
+    gate_solidity: float = 0.95
+    """Method ``auto``: a component whose outline is less convex than this (area over convex
+    hull area) goes to the network (overlap, or a fragment with its shadow)."""
+    gate_smooth_fraction: float = 0.9
+    """Method ``auto``: a component whose interior is at least this much smooth (no texture of
+    its own) goes to the network (shadow or dust)."""
+    smooth_energy: float = 3.0
+    """Local pixel-to-pixel variation of frame / background, in units of what the sensor noise
+    gives, below which a pixel has no texture of its own."""
     crop_pad_px: int = 16
     """Background around each component's box in the network's crop."""
     batch_size: int = 8
@@ -182,9 +195,10 @@ class SegmentationConfig(Checked):
         "touching_band_px": (0, None),
     }
 
-    method: Literal["background", "maskrcnn"] = "background"
+    method: Literal["background", "maskrcnn", "auto"] = "background"
     """``maskrcnn``: background subtraction's components are decided by the trained network
-    (overlapping fragments split, shadows dropped); needs ``maskrcnn.weights``."""
+    (overlapping fragments split, shadows dropped); ``auto``: only the components that look
+    merged, shadowed or dusty are (:mod:`fragtrack.segmentation.auto`)."""
     maskrcnn: MaskRCNNConfig = field(default_factory=MaskRCNNConfig)
 
     background_frames: int = 10

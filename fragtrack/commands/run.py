@@ -21,6 +21,7 @@ from fragtrack.commands.outcome import exit_code, result_lines, run_here
 from fragtrack.commands.prefect_run import call_flow, quiet_run_logs, run_guarded
 from fragtrack.config import PipelineConfig, config_to_dict, load_config
 from fragtrack.errors import InputError
+from fragtrack.io.maskrcnn_weights import DEFAULT as DEFAULT_WEIGHTS
 from fragtrack.io.store import ArtifactStore
 from fragtrack.steps.archive import archive_jobs, fresh_results, summary
 from fragtrack.steps.segment import check_segmentation
@@ -41,9 +42,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--maskrcnn",
-        type=Path,
         metavar="WEIGHTS",
-        help="segment with the Mask R-CNN of this weights file (`fragtrack train-maskrcnn`)",
+        help="segment with the Mask R-CNN of this weights file (`fragtrack train-maskrcnn`), "
+        "or 'default' for the shipped weights",
+    )
+    parser.add_argument(
+        "--segmentation",
+        choices=("background", "maskrcnn", "auto"),
+        help="segmentation method (default: the settings'; --maskrcnn alone means maskrcnn)",
     )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -73,15 +79,21 @@ def settings_of(args: argparse.Namespace) -> PipelineConfig:
                 config.orchestration, max_concurrent_experiments=args.max_concurrent
             ),
         )
+    segmentation = config.segmentation
     if args.maskrcnn is not None:
-        segmentation = dataclasses.replace(
-            config.segmentation,
-            method="maskrcnn",
-            maskrcnn=dataclasses.replace(
-                config.segmentation.maskrcnn, weights=str(args.maskrcnn.resolve())
-            ),
+        weights = (
+            DEFAULT_WEIGHTS
+            if args.maskrcnn == DEFAULT_WEIGHTS
+            else str(Path(args.maskrcnn).expanduser().resolve())
         )
-        config = dataclasses.replace(config, segmentation=segmentation)
+        segmentation = dataclasses.replace(
+            segmentation,
+            method="maskrcnn",
+            maskrcnn=dataclasses.replace(segmentation.maskrcnn, weights=weights),
+        )
+    if args.segmentation is not None:
+        segmentation = dataclasses.replace(segmentation, method=args.segmentation)
+    config = dataclasses.replace(config, segmentation=segmentation)
     check_segmentation(config.segmentation)  # a bad weights file stops here, not per experiment
     return config
 

@@ -4,7 +4,12 @@ One ``torch.save`` dictionary (read back with ``weights_only=True``: tensors and
 only, so a file from elsewhere cannot run code on load): ``format`` ``"fragtrack-maskrcnn"``,
 ``version``, ``architecture`` (:data:`fragtrack.segmentation.maskrcnn.ARCHITECTURE`),
 ``fpn_channels``, ``state_dict`` and ``training`` (a flat mapping of what the training saw:
-experiments, crops, iterations, final loss). Written atomically.
+experiments, crops, iterations, final loss). Written atomically; floating-point parameters may
+be stored in half precision (:func:`write_weights` ``half``: half the size, as the shipped
+weights are) and are read back as float32.
+
+The weights shipped with fragtrack (``fragtrack/data/maskrcnn_default.pt``, its model card in
+``docs/maskrcnn.md``) are what a weights setting of ``default``, or none, means.
 """
 
 from __future__ import annotations
@@ -23,6 +28,35 @@ if TYPE_CHECKING:
 
 FORMAT = "fragtrack-maskrcnn"
 VERSION = 1
+DEFAULT = "default"
+"""The weights setting that names the shipped weights."""
+_DEFAULT_FILE = "maskrcnn_default.pt"
+
+
+def default_weights_path() -> Path:
+    """Where the shipped weights lie in the installed package."""
+    return Path(__file__).resolve().parent.parent / "data" / _DEFAULT_FILE
+
+
+def resolve_weights(weights: str | os.PathLike[str] | None) -> Path:
+    """The weights file a setting names: the shipped file for none or ``default``.
+
+    Raises
+    ------
+    InputError
+        The shipped weights are asked for but not installed.
+    """
+    if weights is None or str(weights) == DEFAULT:
+        path = default_weights_path()
+        if not path.is_file():
+            raise InputError(
+                "is not installed (a broken installation?)",
+                path=path,
+                field="segmentation.maskrcnn.weights",
+                expected="the weights shipped with fragtrack; reinstall, or name a weights file",
+            )
+        return path
+    return Path(weights).expanduser().resolve()
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,14 +80,22 @@ class MaskRCNNWeights:
     digest: str = ""
 
 
-def write_weights(path: str | os.PathLike[str], weights: MaskRCNNWeights) -> None:
-    """Write ``weights`` to ``path`` atomically."""
+def write_weights(
+    path: str | os.PathLike[str], weights: MaskRCNNWeights, *, half: bool = False
+) -> None:
+    """Write ``weights`` to ``path`` atomically; ``half``: floating-point parameters in half
+    precision."""
+
+    def stored(tensor: torch.Tensor) -> torch.Tensor:
+        tensor = tensor.detach().cpu()
+        return tensor.half() if half and tensor.is_floating_point() else tensor
+
     payload = {
         "format": FORMAT,
         "version": VERSION,
         "architecture": weights.architecture,
         "fpn_channels": int(weights.fpn_channels),
-        "state_dict": {k: v.detach().cpu() for k, v in weights.state_dict.items()},
+        "state_dict": {k: stored(v) for k, v in weights.state_dict.items()},
         "training": dict(weights.training),
     }
     import torch  # late: reading an archive should not cost torch's import
@@ -112,10 +154,20 @@ def read_weights(path: str | os.PathLike[str]) -> MaskRCNNWeights:
                 field=key,
                 expected=kind.__name__,
             )
+    for key, value in payload["state_dict"].items():
+        if not isinstance(value, torch.Tensor):
+            raise InputError(
+                f"is {type(value).__name__}",
+                path=target,
+                field=f"state_dict[{key!r}]",
+                expected="a tensor",
+            )
     return MaskRCNNWeights(
         architecture=payload["architecture"],
         fpn_channels=payload["fpn_channels"],
-        state_dict=payload["state_dict"],
+        state_dict={
+            k: v.float() if v.is_floating_point() else v for k, v in payload["state_dict"].items()
+        },
         training=dict(payload.get("training", {})),
         digest=file_digest(target),
     )

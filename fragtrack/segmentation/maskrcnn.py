@@ -54,6 +54,11 @@ from fragtrack.segmentation.background import (
     measure_component,
 )
 
+ComponentFilter = Callable[
+    [np.ndarray, BackgroundModel, np.ndarray, tuple[int, int, int, int]], bool
+]
+"""``(frame, model, inside, box) → bool``: whether the network decides a component."""
+
 METHOD = "maskrcnn"
 ARCHITECTURE = "resnet18-gn-fpn64"
 _ANCHOR_SIZES = ((16,), (32,), (64,), (128,), (256,))
@@ -414,25 +419,48 @@ def segment_frame_maskrcnn(
     network: MaskRCNN,
     segmentation: SegmentationConfig,
     config: MaskRCNNConfig,
+    *,
+    ask: ComponentFilter | None = None,
 ) -> list[dict[str, object]]:
     """Detections of one (H, W) frame as row mappings (without the identifying columns):
-    background subtraction's components, decided by the network as the module says."""
+    background subtraction's components, decided by the network as the module says.
+
+    ``ask(frame, model, inside, box)`` (``inside``: the component's pixels in its crop
+    ``box``) chooses the components the network decides; the others keep background
+    subtraction's detections (:mod:`fragtrack.segmentation.auto`). Without it, the network
+    decides every component."""
     mask = foreground_mask(frame, model, segmentation)
     _, components = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
     boxes = crop_boxes(mask, components, config.crop_pad_px, segmentation.min_pixels)
     level = background_level(model)
+    asked = [
+        ask is None or ask(frame, model, components[v0:v1, u0:u1] == label, (u0, v0, u1, v1))
+        for label, (u0, v0, u1, v1) in boxes
+    ]
     images = [
         network_input(frame[v0:v1, u0:u1], model.background[v0:v1, u0:u1], level)
-        for _, (u0, v0, u1, v1) in boxes
+        for (_, (u0, v0, u1, v1)), a in zip(boxes, asked, strict=True)
+        if a
     ]
-    found = []
+    found: list[list[Instance]] = []
     for start in range(0, len(images), config.batch_size):
         found.extend(predict(network, images[start : start + config.batch_size], config.score))
+    answers = iter(found)
     rows: list[dict[str, object]] = []
-    for (label, box), instances in zip(boxes, found, strict=True):
-        rows.extend(
-            decide_component(frame, model, components, label, box, instances, segmentation, config)
-        )
+    for (label, box), a in zip(boxes, asked, strict=True):
+        if a:
+            rows.extend(
+                decide_component(
+                    frame, model, components, label, box, next(answers), segmentation, config
+                )
+            )
+        else:
+            inside = components[box[1] : box[3], box[0] : box[2]] == label
+            rows.extend(
+                measure_component(
+                    frame, model, components, label, _xywh(inside, box[0], box[1]), segmentation
+                )
+            )
     return rows
 
 

@@ -21,13 +21,13 @@ import numpy as np
 import pandas as pd
 
 from fragtrack.config import OrchestrationConfig, PipelineConfig, SegmentationConfig
-from fragtrack.errors import ConfigError, FrameReadError, InputError
+from fragtrack.errors import FrameReadError, InputError
 from fragtrack.io.annotations import labelled_frames, read_labels
 from fragtrack.io.archive import Experiment
 from fragtrack.io.experiment_store import Outputs
 from fragtrack.io.frames import FrameSource
 from fragtrack.io.manifest import DigestMode, digest_frame_source, digest_value
-from fragtrack.io.maskrcnn_weights import file_digest, read_weights
+from fragtrack.io.maskrcnn_weights import file_digest, read_weights, resolve_weights
 from fragtrack.lifeline import end_with_parent
 from fragtrack.schema import DETECTIONS, empty
 from fragtrack.segmentation import BackgroundModel, build_background, segment_frames
@@ -148,53 +148,50 @@ def _network(path: str, mtime_ns: int, size: int, threads: int, device: str) -> 
         raise
 
 
+_NETWORK_METHODS = ("maskrcnn", "auto")
+
+
 def check_segmentation(config: SegmentationConfig) -> None:
     """Fail early, before any frame is read, on a Mask R-CNN setting that cannot work.
 
     Raises
     ------
-    ConfigError
-        ``method`` is ``maskrcnn`` without ``maskrcnn.weights``.
     InputError
         The weights file is missing or unreadable (names the file).
     """
-    if config.method != "maskrcnn":
+    if config.method not in _NETWORK_METHODS:
         return
-    weights = config.maskrcnn.weights
-    if not weights:
-        raise ConfigError(
-            "is not set",
-            field="segmentation.maskrcnn.weights",
-            expected="the weights file of `fragtrack train-maskrcnn` for method maskrcnn",
-        )
-    stat = os.stat(weights) if os.path.isfile(weights) else None
+    weights = resolve_weights(config.maskrcnn.weights)
+    stat = os.stat(weights) if weights.is_file() else None
     if stat is None:
         raise InputError(
             "does not exist",
             path=weights,
             field="segmentation.maskrcnn.weights",
-            expected="a weights file written by `fragtrack train-maskrcnn`",
+            expected="a weights file written by `fragtrack train-maskrcnn`, or 'default'",
         )
     settings = config.maskrcnn
-    path = os.path.abspath(weights)
-    _network(path, stat.st_mtime_ns, stat.st_size, settings.threads, settings.device)
+    _network(str(weights), stat.st_mtime_ns, stat.st_size, settings.threads, settings.device)
 
 
 def frame_segmenter(
     model: BackgroundModel, config: SegmentationConfig
 ) -> Callable[[np.ndarray], list[dict[str, object]]] | None:
     """The per-frame segmentation of ``config.method`` (``None``: background subtraction)."""
-    if config.method != "maskrcnn":
+    if config.method not in _NETWORK_METHODS:
         return None
+    from fragtrack.segmentation.auto import segment_frame_auto
     from fragtrack.segmentation.maskrcnn import segment_frame_maskrcnn
 
     check_segmentation(config)
-    weights = os.path.abspath(str(config.maskrcnn.weights))
+    weights = resolve_weights(config.maskrcnn.weights)
     stat = os.stat(weights)
     settings = config.maskrcnn
-    network = _network(weights, stat.st_mtime_ns, stat.st_size, settings.threads, settings.device)
+    network = _network(
+        str(weights), stat.st_mtime_ns, stat.st_size, settings.threads, settings.device
+    )
     return functools.partial(
-        segment_frame_maskrcnn,
+        segment_frame_auto if config.method == "auto" else segment_frame_maskrcnn,
         model=model,
         network=network,
         segmentation=config,
@@ -345,13 +342,13 @@ def network_digest(config: SegmentationConfig) -> dict[str, str]:
 
     Raises
     ------
-    ConfigError, InputError
+    InputError
         The method needs weights that are not set or not there (:func:`check_segmentation`).
     """
-    if config.method != "maskrcnn":
+    if config.method not in _NETWORK_METHODS:
         return {}
     check_segmentation(config)
-    return {"maskrcnn_weights": file_digest(str(config.maskrcnn.weights))}
+    return {"maskrcnn_weights": file_digest(resolve_weights(config.maskrcnn.weights))}
 
 
 def background_action(
