@@ -23,9 +23,10 @@ _HIGH_PASS_GAIN = 1.0 - 2.0 * 0.25 + float(np.sum(np.outer(_BINOMIAL, _BINOMIAL)
 """Variance of (x − 3 × 3 binomial blur of x) for white noise x of unit variance."""
 _WINDOW_PX = 5
 _BLOB_RADIUS_PX = 3
-_EDGE_PX = 2
+_EDGE_PX = 4
 """Pixels this close to the component's outline are left out: the outline is an edge, of a
-fragment and of a shadow alike."""
+fragment and of a shadow alike, and the energy of a pixel reaches 3 px (the high-pass filter
+and the window) plus the outline's partly covered pixel."""
 
 
 @dataclass(frozen=True)
