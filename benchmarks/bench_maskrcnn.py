@@ -5,10 +5,12 @@ Training frames come from synthetic experiment plans (:mod:`fragtrack.synth`, 5 
 the ``overlap``, ``shadow`` and ``clean`` scenarios, ``--frames`` evenly spaced frames of each
 camera. Crops and targets are those of :func:`fragtrack.segmentation.maskrcnn.training_crops`
 (the true instance masks of the renderer). Held-out plans (other seeds) of the ``overlap``,
-``shadow`` and ``clean`` scenarios are then segmented both ways, frame by frame, and every
-detection's contour is rasterized and matched to the true visible masks (Hungarian on IoU,
-a match needs IoU ≥ 0.5): precision, recall and mean IoU per scenario and method, for the
-fragments of ≥ 20 px visible area.
+``shadow``, ``dust`` and ``clean`` scenarios are then segmented by each method, frame by frame,
+and every detection's contour is filled (a pixel whose centre lies inside) and matched to the
+true visible masks (Hungarian on IoU, a match needs IoU ≥ 0.5): precision, recall and mean
+IoU per scenario and method, for the fragments of ≥ 20 px visible area; next to them the
+paper's mask and box AP@0.5 and AP@[.5:.95] (``pycocotools``,
+:mod:`fragtrack.segmentation.average_precision`; smaller fragments are crowd regions there).
 
 Run: ``.venv/bin/python -m benchmarks.bench_maskrcnn [--weights W.pt] [--iterations N]
 [--train-plans P] [--test-plans Q] [--skip-train] [--init W0.pt --train-seed S]``.
@@ -19,10 +21,10 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pandas as pd
 import torch
@@ -34,8 +36,8 @@ from fragtrack.config import MaskRCNNConfig, MaskRCNNTrainConfig, SegmentationCo
 from fragtrack.errors import GeometryError
 from fragtrack.io.maskrcnn_weights import read_weights, write_weights
 from fragtrack.segmentation import build_background
-from fragtrack.segmentation.background import segment_frame
-from fragtrack.segmentation.contours import contour_from_flat
+from fragtrack.segmentation.average_precision import average_precision, contour_mask
+from fragtrack.segmentation.background import BackgroundModel, segment_frame
 from fragtrack.segmentation.maskrcnn import (
     build_model,
     network_from_weights,
@@ -46,7 +48,7 @@ from fragtrack.segmentation.maskrcnn import (
 )
 from fragtrack.synth.experiment import plan_experiment, render_background, render_frame
 
-_SCENARIOS = ("overlap", "shadow", "clean")
+_SCENARIOS = ("overlap", "shadow", "dust", "clean")
 _TRAIN_SCENARIOS = ("overlap", "shadow", "dust", "clean")
 _TRAIN_SHAPES = ("voronoi_cell", "rock", "lumpy", "shard")
 """Training shape families; ``flake`` and ``concave`` are kept for testing on unseen shapes."""
@@ -123,18 +125,15 @@ def build_crops(
     return crops, counts
 
 
-def _raster(contour: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    out = np.zeros(shape, np.uint8)
-    if len(contour) >= 3:
-        cv2.fillPoly(out, [np.round(contour * 8).astype(np.int32)], 1, shift=3)
-    return out.astype(bool)
+Segmenter = Callable[[np.ndarray, BackgroundModel], list[dict]]
+"""A method under test: (frame, background model) → the frame's detection rows."""
 
 
 def score_frame(rows: list[dict], truth: np.ndarray) -> tuple[int, int, int, list[float]]:
     """(true positives, detections, true fragments, IoUs of the matches)."""
     ids = [int(k) for k in np.unique(truth) if k > 0 and np.count_nonzero(truth == k) >= 20]
     masks = [truth == k for k in ids]
-    shapes = [_raster(contour_from_flat(r["contour_uv_px"]), truth.shape) for r in rows]
+    shapes = [contour_mask(r["contour_uv_px"], truth.shape) for r in rows]
     # detections on fragments too small to count are neither right nor wrong
     small = truth > 0
     for k in ids:
@@ -154,22 +153,30 @@ def score_frame(rows: list[dict], truth: np.ndarray) -> tuple[int, int, int, lis
 
 
 def evaluate(
-    network, plans: int, frames: int, config: MaskRCNNConfig, scenarios: tuple[str, ...]
-) -> pd.DataFrame:
-    segmentation = SegmentationConfig()
-    rows = []
+    methods: Mapping[str, Segmenter], plans: int, frames: int, scenarios: tuple[str, ...]
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Each method on held-out frames of each scenario.
+
+    Returns
+    -------
+    counts : DataFrame
+        One row per scenario, method, camera and frame: true positives, detections, true
+        fragments and the sum of the matches' IoU (:func:`score_frame`).
+    ap : DataFrame
+        One row per scenario and method: mask and box AP@0.5 and AP@[.5:.95] over its frames.
+    """
+    rows, ap_rows = [], []
     for scenario in scenarios:
+        truth: dict[tuple, np.ndarray] = {}
+        found: dict[str, dict[tuple, list[dict]]] = {method: {} for method in methods}
         for i in tqdm(range(plans), desc=f"test {scenario}"):
             for _, camera_id, model, rendered in _views(_TEST_SEED + i, scenario, frames):
-                for r in rendered:
-                    methods = {
-                        "background": segment_frame(r.image, model, segmentation),
-                        "maskrcnn": segment_frame_maskrcnn(
-                            r.image, model, network, segmentation, config
-                        ),
-                    }
-                    for method, found in methods.items():
-                        tp, n_det, n_true, ious = score_frame(found, r.mask)
+                for n, r in enumerate(rendered):
+                    key = (i, camera_id, n)
+                    truth[key] = r.mask.astype(np.uint16)
+                    for method, segment in methods.items():
+                        found[method][key] = segment(r.image, model)
+                        tp, n_det, n_true, ious = score_frame(found[method][key], r.mask)
                         rows.append(
                             {
                                 "scenario": scenario,
@@ -181,7 +188,30 @@ def evaluate(
                                 "iou_sum": float(np.sum(ious)),
                             }
                         )
-    return pd.DataFrame(rows)
+        for method, detections in found.items():
+            ap = average_precision(detections, truth, min_area_px=_MIN_AREA_PX)
+            ap_rows.append(
+                {
+                    "scenario": scenario,
+                    "method": method,
+                    "mask_ap50": ap.mask_ap50,
+                    "mask_ap": ap.mask_ap,
+                    "box_ap50": ap.box_ap50,
+                    "box_ap": ap.box_ap,
+                }
+            )
+    return pd.DataFrame(rows), pd.DataFrame(ap_rows)
+
+
+def summarize(counts: pd.DataFrame, ap: pd.DataFrame) -> pd.DataFrame:
+    """Precision, recall, mean IoU and the four APs per scenario and method."""
+    summary = counts.groupby(["scenario", "method"]).sum(numeric_only=True)
+    summary["precision"] = summary.tp / summary.detections
+    summary["recall"] = summary.tp / summary.fragments
+    summary["mean_iou"] = summary.iou_sum / summary.tp
+    summary = summary.join(ap.set_index(["scenario", "method"]))
+    columns = ["fragments", "detections", "tp", "precision", "recall", "mean_iou"]
+    return summary[[*columns, "mask_ap50", "mask_ap", "box_ap50", "box_ap"]]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -250,15 +280,19 @@ def main(argv: list[str] | None = None) -> int:
         }
         write_weights(args.weights, weights_of(model, train_config.fpn_channels, training))
     network = network_from_weights(read_weights(args.weights))
+    segmentation = SegmentationConfig()
+    methods: dict[str, Segmenter] = {
+        "background": lambda image, model: segment_frame(image, model, segmentation),
+        "maskrcnn": lambda image, model: segment_frame_maskrcnn(
+            image, model, network, segmentation, config
+        ),
+    }
     start = time.time()
     scenarios = tuple(args.scenarios.split(","))
-    table = evaluate(network, args.test_plans, args.test_frames, config, scenarios)
+    counts, ap = evaluate(methods, args.test_plans, args.test_frames, scenarios)
     print(f"evaluated in {time.time() - start:.0f} s")
-    summary = table.groupby(["scenario", "method"]).sum(numeric_only=True)
-    summary["precision"] = summary.tp / summary.detections
-    summary["recall"] = summary.tp / summary.fragments
-    summary["mean_iou"] = summary.iou_sum / summary.tp
-    print(summary[["fragments", "detections", "tp", "precision", "recall", "mean_iou"]].round(4))
+    with pd.option_context("display.width", 160, "display.max_columns", 20):
+        print(summarize(counts, ap).round(4))
     return 0
 
 
