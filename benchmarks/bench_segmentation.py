@@ -6,6 +6,9 @@ into memory, then :func:`fragtrack.segmentation.background.segment_frame` runs o
 counted). The detections of the first pass are scored with
 :func:`fragtrack.evaluate.detection_counts` (pooled per camera over the experiments).
 
+OpenCV runs on ``--threads`` threads (default 1: the figure is per core, as a segmentation
+process of the pool uses it).
+
 Run: ``.venv/bin/python -m benchmarks.bench_segmentation --archive ARCHIVE [--every N]``.
 """
 
@@ -14,6 +17,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import cv2
 import numpy as np
 import pandas as pd
 
@@ -47,7 +51,9 @@ def main() -> None:
     parser.add_argument("--archive", required=True, help="a synthetic archive")
     parser.add_argument("--every", type=int, default=1, help="segment every N-th frame")
     parser.add_argument("--repeats", type=int, default=2, help="passes; the best is kept")
+    parser.add_argument("--threads", type=int, default=1, help="OpenCV threads")
     args = parser.parse_args()
+    cv2.setNumThreads(args.threads)
     config = SegmentationConfig()
     totals: dict[str, list[float]] = {}
     for folder in discover_experiments(args.archive):
