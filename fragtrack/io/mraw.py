@@ -1,7 +1,9 @@
 """Photron recordings: a ``.mraw`` file of raw frames with its ``.cihx`` (XML) or ``.cih`` header.
 
-The header is parsed with pyMRAW's ``get_cih``. Frames are read one at a time from a memory map
-at their byte offset, so that any frame is read without loading the recording: 8-bit and 16-bit
+The header is parsed with pyMRAW's ``get_cih``. Frames are read one at a time at their byte
+offset (``os.pread``), so that any frame is read without loading the recording and a long
+recording read from start to end leaves no pages of it in the process (a memory map would keep
+every page it touched resident until the kernel reclaims them): 8-bit and 16-bit
 frames are the mapped words (little endian, as pyMRAW reads them), 12-bit packed frames (two
 pixels in three bytes, most significant bits first) are unpacked to uint16 exactly as
 ``pyMRAW.load_video`` unpacks them.
@@ -182,7 +184,7 @@ class MrawSource(FrameSource):
                 expected=f"at least {n_frames * self._frame_bytes} bytes",
                 field="Total Frame",
             )
-        self._map: np.memmap | None = None
+        self._fd: int | None = None
         super().__init__(
             self.mraw_path,
             n_frames=n_frames,
@@ -196,13 +198,24 @@ class MrawSource(FrameSource):
         )
 
     def _bytes(self, index: int) -> np.ndarray:
-        if self._map is None:
+        if self._fd is None:
             try:
-                self._map = np.memmap(self.mraw_path, dtype=np.uint8, mode="r")
-            except (OSError, ValueError) as exc:
-                raise FrameReadError(f"cannot be mapped: {exc}", path=self.mraw_path) from exc
-        start = index * self._frame_bytes
-        return self._map[start : start + self._frame_bytes]
+                self._fd = os.open(self.mraw_path, os.O_RDONLY)
+            except OSError as exc:
+                raise FrameReadError(f"cannot be opened: {exc}", path=self.mraw_path) from exc
+        try:
+            raw = os.pread(self._fd, self._frame_bytes, index * self._frame_bytes)
+        except OSError as exc:
+            raise FrameReadError(
+                f"frame {self.first_frame + index} cannot be read: {exc}", path=self.mraw_path
+            ) from exc
+        if len(raw) != self._frame_bytes:
+            raise FrameReadError(
+                f"frame {self.first_frame + index} is cut short ({len(raw)} of "
+                f"{self._frame_bytes} bytes)",
+                path=self.mraw_path,
+            )
+        return np.frombuffer(raw, dtype=np.uint8)
 
     def _read_index(self, index: int) -> np.ndarray:
         raw = self._bytes(index)
@@ -218,11 +231,16 @@ class MrawSource(FrameSource):
         return pixels.reshape(shape)
 
     def close(self) -> None:
-        self._map = None
+        fd, self._fd = getattr(self, "_fd", None), None
+        if fd is not None:
+            os.close(fd)
+
+    def __del__(self) -> None:
+        self.close()
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_map"] = None
+        state["_fd"] = None
         return state
 
     def describe(self) -> dict[str, Any]:
