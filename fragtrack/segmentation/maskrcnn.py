@@ -408,6 +408,22 @@ def predict(
     return found
 
 
+def predict_batched(
+    model: MaskRCNN, images: Sequence[torch.Tensor], batch_size: int, score_threshold: float
+) -> list[list[Instance]]:
+    """:func:`predict` of many crops, ``batch_size`` at a time, in the order given. Crops of
+    like size go together (a batch is padded to its largest crop)."""
+    order = sorted(range(len(images)), key=lambda i: images[i].shape[1] * images[i].shape[2])
+    found: list[list[Instance]] = [[] for _ in images]
+    for start in range(0, len(order), batch_size):
+        chunk = order[start : start + batch_size]
+        for i, instances in zip(
+            chunk, predict(model, [images[i] for i in chunk], score_threshold), strict=True
+        ):
+            found[i] = instances
+    return found
+
+
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
     union = np.count_nonzero(a | b)
     return np.count_nonzero(a & b) / union if union else 0.0
@@ -442,10 +458,7 @@ def segment_frame_maskrcnn(
         for (_, (u0, v0, u1, v1)), a in zip(boxes, asked, strict=True)
         if a
     ]
-    found: list[list[Instance]] = []
-    for start in range(0, len(images), config.batch_size):
-        found.extend(predict(network, images[start : start + config.batch_size], config.score))
-    answers = iter(found)
+    answers = iter(predict_batched(network, images, config.batch_size, config.score))
     rows: list[dict[str, object]] = []
     for (label, box), a in zip(boxes, asked, strict=True):
         if a:
