@@ -27,6 +27,7 @@ import numpy as np
 from pycocotools import mask as coco_mask
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
+from scipy import ndimage
 
 from fragtrack.errors import InputError
 from fragtrack.segmentation.contours import contour_from_flat
@@ -92,10 +93,14 @@ def _truth_annotations(
     labels: np.ndarray, image_id: int, first_id: int, min_area_px: float
 ) -> list[dict[str, Any]]:
     annotations = []
-    for k in np.unique(labels):
-        if k <= 0:
+    if labels.min(initial=0) < 0:  # negative values are no fragment either
+        labels = np.maximum(labels, 0)
+    for k, box in enumerate(ndimage.find_objects(labels), start=1):
+        if box is None:
             continue
-        rle = coco_mask.encode(np.asfortranarray(labels == k, dtype=np.uint8))
+        mask = np.zeros(labels.shape, np.uint8, order="F")
+        mask[box] = labels[box] == k
+        rle = coco_mask.encode(mask)
         area = float(coco_mask.area(rle))
         annotations.append(
             {
@@ -187,9 +192,11 @@ def average_precision(
     most = 0
     for image_id, (key, labels) in enumerate(truth.items(), start=1):
         labels = np.asarray(labels)
-        if labels.ndim != 2:
+        if labels.ndim != 2 or not np.issubdtype(labels.dtype, np.integer):
             raise InputError(
-                f"has shape {labels.shape}", field=f"truth[{key!r}]", expected="(H, W)"
+                f"has shape {labels.shape} and dtype {labels.dtype}",
+                field=f"truth[{key!r}]",
+                expected="an (H, W) integer label image",
             )
         height, width = labels.shape
         images.append({"id": image_id, "width": int(width), "height": int(height)})

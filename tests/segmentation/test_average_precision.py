@@ -112,3 +112,5 @@ def test_without_fragments_there_is_no_ap():
     assert np.isnan(ap.mask_ap50) and np.isnan(ap.box_ap) and ap.fragments == 0
     with pytest.raises(InputError, match="min_area_px"):
         average_precision({}, {}, min_area_px=-1.0)
+    with pytest.raises(InputError, match="integer label image"):
+        average_precision({}, {0: np.zeros(SHAPE)})
