@@ -152,6 +152,8 @@ def _dataset(images: list[dict], annotations: list[dict]) -> COCO:
 def _ap(truth: COCO, found: COCO, iou_type: str, max_detections: int) -> tuple[float, float]:
     evaluation = COCOeval(truth, found, iou_type)
     evaluation.params.maxDets = [1, 10, max_detections]
+    evaluation.params.areaRng = [[0.0, 1e10]]  # all areas: the only range reported
+    evaluation.params.areaRngLbl = ["all"]
     with contextlib.redirect_stdout(io.StringIO()):
         evaluation.evaluate()
         evaluation.accumulate()
