@@ -26,7 +26,7 @@ import numpy as np
 from fragtrack.errors import ArchiveError
 from fragtrack.io.coco_labels import CocoFrame, coco_labels, read_coco_frames
 
-ANNOTATION_FOLDERS = ("annotations", "ground_truth/masks")
+ANNOTATION_FOLDER = "annotations"
 TRUTH_FOLDER = "ground_truth/masks"
 _NAME = re.compile(r"^(\d{6})\.png$")
 
@@ -75,7 +75,7 @@ def labelled_frames(
         A COCO file of the camera is malformed (:func:`fragtrack.io.coco_labels.read_coco_frames`)
         or two of them label one frame.
     """
-    folder = Path(experiment_dir) / "annotations" / camera_id
+    folder = Path(experiment_dir) / ANNOTATION_FOLDER / camera_id
     found: dict[int, LabelSource] = {}
     found.update(truth_masks(experiment_dir, camera_id))
     found.update(_coco_frames(folder, camera_id))
