@@ -11,6 +11,7 @@ from __future__ import annotations
 import functools
 import multiprocessing
 import os
+import re
 import threading
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -199,16 +200,44 @@ def frame_segmenter(
     )
 
 
+# FrameSource's refusal of a frame with values above the declared bit depth (fragtrack.io.frames).
+_ABOVE_BIT_DEPTH = re.compile(
+    r"frame (?P<frame>\d+) holds the value (?P<top>\d+), more than (?P<bits>\d+) bits "
+    r"\((?P<pixels>\d+) pixels above (?P<limit>\d+)\)"
+)
+
+
+def _listed(numbers: Sequence[int]) -> str:
+    shown = ", ".join(str(n) for n in list(numbers)[:_MAX_LISTED])
+    return shown + (", …" if len(numbers) > _MAX_LISTED else "")
+
+
 def skipped_problems(camera_id: str, skipped: Mapping[int, str]) -> list[str]:
-    """The problem lines of one camera's unreadable frames (few listed, many summarized)."""
-    problems = [f"camera {camera_id}: frame {n} skipped: {why}" for n, why in skipped.items()]
-    if len(problems) > _MAX_LISTED:
-        listed = ", ".join(str(n) for n in list(skipped)[:_MAX_LISTED])
-        problems = [
-            f"camera {camera_id}: {len(skipped)} frames skipped ({listed}, …); the first: "
-            f"{next(iter(skipped.values()))}"
+    """The problem lines of one camera's unreadable frames: one line for all the frames with
+    values above the declared bit depth (their count, pixels and largest value), then the
+    others (few listed, many summarized)."""
+    problems = []
+    bright = {n: _ABOVE_BIT_DEPTH.search(why) for n, why in skipped.items()}
+    bright = {n: found for n, found in bright.items() if found is not None}
+    if bright:
+        first = next(iter(bright.values()))
+        pixels = sum(int(found["pixels"]) for found in bright.values())
+        top = max(int(found["top"]) for found in bright.values())
+        frames = "1 frame was" if len(bright) == 1 else f"{len(bright)} frames were"
+        problems.append(
+            f"camera {camera_id}: {frames} skipped ({_listed(list(bright))}): {pixels} pixels "
+            f"in all hold more than {first['bits']} bits (values above {first['limit']}, the "
+            f"largest {top}); such frames are left out of segmentation and tracking (check "
+            "the camera's bit_depth)"
+        )
+    others = {n: why for n, why in skipped.items() if n not in bright}
+    lines = [f"camera {camera_id}: frame {n} skipped: {why}" for n, why in others.items()]
+    if len(lines) > _MAX_LISTED:
+        lines = [
+            f"camera {camera_id}: {len(others)} frames skipped ({_listed(list(others))}); the "
+            f"first: {next(iter(others.values()))}"
         ]
-    return problems
+    return problems + lines
 
 
 def concat_detections(tables: Sequence[pd.DataFrame]) -> pd.DataFrame:

@@ -239,7 +239,7 @@ CASES: tuple[Case, ...] = (
     Case(
         "frame-above-bit-depth",
         _bright_frame,
-        r"frame 15 skipped.*more than 12 bits \(16 pixels",
+        r"1 frame was skipped \(15\): 16 pixels in all hold more than 12 bits",
         code=0,
         warns=True,
         slow=True,
