@@ -11,12 +11,13 @@ is read as follows:
   copied into each camera's folder. ``width`` and ``height`` must be the camera's frame size.
 - **Labelled frames** are the entries with at least one annotation; tools list every frame of
   a task, and a frame nobody labelled must not teach the network that it holds no fragment.
-- **Instances**: every annotation of a category whose name contains ``shadow``, ``dust`` or
-  ``background`` is left out; every other one is one fragment. Its ``segmentation`` is a list
-  of polygons (COCO coordinates, (0, 0) the top-left corner of the image: a pixel belongs to
-  the polygon when its centre lies inside), or a run-length encoding with ``counts`` as a
-  compressed string or an uncompressed list. Where annotations overlap, the later one in
-  ``annotations[]`` owns the pixels. An empty segmentation is no instance.
+- **Instances**: every annotation of a category whose name contains ``shadow``, ``dust``,
+  ``background`` or ``ignore`` (Labelme's ``_background_``, ``__ignore__``) is left out;
+  every other one is one fragment. Its ``segmentation`` is a list of polygons (COCO
+  coordinates, (0, 0) the top-left corner of the image: a pixel belongs to the polygon when
+  its centre lies inside), or a run-length encoding with ``counts`` as a compressed string or
+  an uncompressed list. Where annotations overlap, the later one in ``annotations[]`` owns
+  the pixels. An empty segmentation is no instance.
 
 Every problem raises :class:`~fragtrack.errors.ArchiveError` naming the file and the field.
 """
@@ -35,7 +36,7 @@ from pycocotools import mask as coco_mask
 
 from fragtrack.errors import ArchiveError
 
-IGNORED_CATEGORY = re.compile(r"shadow|dust|background", re.IGNORECASE)
+IGNORED_CATEGORY = re.compile(r"shadow|dust|background|ignore", re.IGNORECASE)
 """Category names that are not fragments."""
 _DIGITS = re.compile(r"\d+")
 
