@@ -20,6 +20,7 @@ CATEGORIES = [
     {"id": 1, "name": "fragment"},
     {"id": 2, "name": "Shadow"},
     {"id": 3, "name": "dust particle"},
+    {"id": 4, "name": "__ignore__"},  # Labelme's
 ]
 
 
@@ -70,6 +71,7 @@ def test_polygons_give_one_label_per_fragment_later_ones_on_top(tmp_path):
         {"image_id": 1, "segmentation": [_square(40, 5, 45, 10), _square(50, 5, 55, 10)]},
         {"image_id": 1, "category_id": 2, "segmentation": [_square(0, 30, 60, 40)]},
         {"image_id": 2, "segmentation": [_square(1, 2, 4, 6)]},
+        {"image_id": 2, "category_id": 4, "segmentation": [_square(10, 10, 30, 30)]},
         {"image_id": 3, "category_id": 3, "segmentation": [_square(1, 2, 4, 6)]},
     ]
     _write(tmp_path, "cam0", "instances_default.json", _document(images, annotations))
