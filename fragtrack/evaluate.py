@@ -48,7 +48,12 @@ import pandas as pd
 from scipy.optimize import linear_sum_assignment
 
 from fragtrack.errors import InputError
-from fragtrack.segmentation.average_precision import AveragePrecision, average_precision
+from fragtrack.segmentation.average_precision import (
+    AveragePrecision,
+    FrameAnnotations,
+    frame_annotations,
+    score,
+)
 from fragtrack.tracking.motion import fit_acceleration
 
 _POSITION = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
@@ -150,13 +155,14 @@ def detection_counts(
     return results
 
 
-def detection_average_precision(
+def detection_frames(
     detections: pd.DataFrame,
     truth: Mapping[tuple[str, int], np.ndarray],
     *,
     min_area_px: float = 20.0,
-) -> AveragePrecision:
-    """Mask and box AP of a run's detections in the frames of ``truth`` (module docstring).
+) -> FrameAnnotations:
+    """A run's detections in the frames of ``truth``, made ready for :func:`score` (pool
+    several experiments by scoring them together).
 
     Parameters
     ----------
@@ -171,7 +177,18 @@ def detection_average_precision(
         (str(camera_id), int(frame)): rows.to_dict("records")
         for (camera_id, frame), rows in detections.groupby(["camera_id", "frame"])
     }
-    return average_precision(per_frame, truth, min_area_px=min_area_px)
+    return frame_annotations(per_frame, truth, min_area_px=min_area_px)
+
+
+def detection_average_precision(
+    detections: pd.DataFrame,
+    truth: Mapping[tuple[str, int], np.ndarray],
+    *,
+    min_area_px: float = 20.0,
+) -> AveragePrecision:
+    """Mask and box AP of a run's detections in the frames of ``truth`` (module docstring;
+    the parameters are those of :func:`detection_frames`)."""
+    return score(detection_frames(detections, truth, min_area_px=min_area_px))
 
 
 def tracking_objects(

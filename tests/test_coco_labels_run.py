@@ -44,7 +44,8 @@ def test_evaluate_reports_mask_and_box_ap(run, capsys):
     archive, store, _ = run
     capsys.readouterr()
     assert main(["evaluate", "--store", str(store), "--truth", str(archive), "--json"]) == 0
-    detection = json.loads(capsys.readouterr().out)["experiments"]["exp-000"]["detection"]
+    result = json.loads(capsys.readouterr().out)
+    detection = result["experiments"]["exp-000"]["detection"]
     # The figures are the library's on the same tables and true masks.
     truth = {
         (camera_id, frame): read_labels(path, (SIZE, SIZE))
@@ -55,6 +56,8 @@ def test_evaluate_reports_mask_and_box_ap(run, capsys):
     for key in ("mask_ap50", "mask_ap", "box_ap50", "box_ap"):
         assert detection[key] == pytest.approx(getattr(ap, key))
     assert detection["ap_frames"] == 20 and detection["ap_fragments"] == ap.fragments > 0
+    for key in ("mask_ap50", "mask_ap", "box_ap50", "box_ap", "ap_frames"):  # one experiment
+        assert result["overall"]["detection"][key] == detection[key]
     # Three fragments apart on a clean backdrop: background subtraction finds them all, with
     # sub-pixel outlines that hold at the strict thresholds too.
     assert detection["mask_ap50"] >= 0.95 and detection["mask_ap"] >= 0.8
@@ -62,7 +65,9 @@ def test_evaluate_reports_mask_and_box_ap(run, capsys):
     assert main(["evaluate", "--store", str(store), "--truth", str(archive)]) == 0
     table = capsys.readouterr().out
     assert "mask AP50" in table and "box AP" in table
-    assert f"{detection['mask_ap50']:.3f}" in table.splitlines()[2]
+    overall, experiment = table.splitlines()[1:3]
+    assert overall.split()[-4:] == experiment.split()[-4:]
+    assert experiment.split()[-4] == f"{detection['mask_ap50']:.3f}"
 
 
 def _labelled_copy(run, folder: Path, *, masks: bool = True) -> Path:  # type: ignore[no-untyped-def]

@@ -2,7 +2,8 @@
 
 Where the truth archive holds true instance label images (``ground_truth/masks/<camera>/``),
 the stored detections of those frames also get the mask and box AP of the paper
-(``mask_ap50``, ``mask_ap``, ``box_ap50``, ``box_ap`` in each experiment's ``detection``).
+(``mask_ap50``, ``mask_ap``, ``box_ap50``, ``box_ap`` in each experiment's ``detection``, and
+over the frames of all experiments together in the overall one).
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ import trimesh
 from fragtrack.errors import ArchiveError, StoreError
 from fragtrack.evaluate import (
     DetectionCounts,
-    detection_average_precision,
     detection_counts,
+    detection_frames,
     evaluate_tracking,
     mesh_agreement,
     mot_summary,
@@ -35,6 +36,7 @@ from fragtrack.io.ground_truth import GroundTruth, read_ground_truth
 from fragtrack.io.meshes import mesh_from_glb
 from fragtrack.io.store import ArtifactStore
 from fragtrack.schema import DETECTIONS, FRAGMENTS, TRACKS
+from fragtrack.segmentation.average_precision import FrameAnnotations, score
 from fragtrack.shape.metrics import volume_scores
 
 NAME = "evaluate"
@@ -87,10 +89,8 @@ def _true_label_images(experiment: Experiment) -> LabelImages:
     return LabelImages(paths, shapes)
 
 
-def _average_precision_block(
-    detections: pd.DataFrame, truth: LabelImages, min_area_px: float
-) -> dict[str, Any]:
-    ap = detection_average_precision(detections, truth, min_area_px=min_area_px)
+def _average_precision_block(*parts: FrameAnnotations) -> dict[str, Any]:
+    ap = score(*parts)
     return {
         "mask_ap50": ap.mask_ap50,
         "mask_ap": ap.mask_ap,
@@ -175,6 +175,7 @@ def evaluate_archive(
     all_counts: list[DetectionCounts] = []
     accumulators, names, all_fragments = [], [], []
     all_shapes: list[pd.DataFrame] = []
+    all_frames: list[FrameAnnotations] = []
     for folder in discover_experiments(truth_archive):
         experiment = open_experiment(folder, require_calibration=False)
         keys = store.experiment(experiment.experiment_id)
@@ -208,8 +209,10 @@ def evaluate_archive(
         }
         true_labels = _true_label_images(experiment)
         if len(true_labels):
+            frames = detection_frames(detections, true_labels, min_area_px=min_area_px)
+            all_frames.append(frames)
             experiments[experiment.experiment_id]["detection"].update(
-                _average_precision_block(detections, true_labels, min_area_px)
+                _average_precision_block(frames)
             )
         pairs = _shape_rows(store, experiment.experiment_id, truth, tracks, tracking.owner)
         if pairs is not None:
@@ -234,6 +237,8 @@ def evaluate_archive(
         "detection": _detection_block(all_counts),
         "tracking": _tracking_block(mot.loc["OVERALL"], pooled),
     }
+    if all_frames:
+        overall["detection"].update(_average_precision_block(*all_frames))
     if all_shapes:
         overall["shape"] = _shape_block(pd.concat(all_shapes, ignore_index=True))
     return _clean({"overall": overall, "experiments": experiments})

@@ -89,9 +89,7 @@ def _score(row: Mapping[str, Any]) -> float:
     return float(score)
 
 
-def _truth_annotations(
-    labels: np.ndarray, image_id: int, first_id: int, min_area_px: float
-) -> list[dict[str, Any]]:
+def _truth_annotations(labels: np.ndarray, min_area_px: float) -> list[dict[str, Any]]:
     annotations = []
     if labels.min(initial=0) < 0:  # negative values are no fragment either
         labels = np.maximum(labels, 0)
@@ -104,8 +102,6 @@ def _truth_annotations(
         area = float(coco_mask.area(rle))
         annotations.append(
             {
-                "id": first_id + len(annotations),
-                "image_id": image_id,
                 "category_id": _CATEGORY,
                 "segmentation": rle,
                 "area": area,
@@ -117,15 +113,13 @@ def _truth_annotations(
 
 
 def _detection_annotations(
-    rows: Sequence[Mapping[str, Any]], shape: tuple[int, int], image_id: int, first_id: int
+    rows: Sequence[Mapping[str, Any]], shape: tuple[int, int]
 ) -> list[dict[str, Any]]:
     annotations = []
     for row in rows:
         rle = contour_rle(row["contour_uv_px"], shape)
         annotations.append(
             {
-                "id": first_id + len(annotations),
-                "image_id": image_id,
                 "category_id": _CATEGORY,
                 "segmentation": rle,
                 "area": float(coco_mask.area(rle)),
@@ -167,32 +161,43 @@ def _ap(truth: COCO, found: COCO, iou_type: str, max_detections: int) -> tuple[f
     return mean(precision[0]), mean(precision)
 
 
-def average_precision(
+@dataclass(frozen=True)
+class FrameAnnotations:
+    """Frames made ready to score, alone or pooled with others (:func:`score`).
+
+    Attributes
+    ----------
+    frames : tuple of (int, int, tuple of dict, tuple of dict)
+        Per frame: height, width, the true and the detected COCO annotations (no ids yet).
+    """
+
+    frames: tuple[tuple[int, int, tuple[dict[str, Any], ...], tuple[dict[str, Any], ...]], ...]
+
+
+def frame_annotations(
     detections: Mapping[Hashable, Sequence[Mapping[str, Any]]],
     truth: Mapping[Hashable, np.ndarray],
     *,
     min_area_px: float = 0.0,
-) -> AveragePrecision:
-    """Mask and box AP of the detections of the frames in ``truth`` (module docstring).
+) -> FrameAnnotations:
+    """The COCO annotations of the frames in ``truth`` and of their detections.
 
     Parameters
     ----------
     detections : mapping of frame key to sequence of mappings
         Per frame (any key, e.g. ``(camera_id, frame)``), the rows of its detections with
-        ``contour_uv_px`` and optionally ``score``. Frames absent here have none; frames
-        absent from ``truth`` are not scored.
+        ``contour_uv_px`` and optionally ``score`` and ``method``. Frames absent here have
+        none; frames absent from ``truth`` are not scored.
     truth : mapping of frame key to (H, W) ndarray
-        Per frame, its true instance label image.
+        Per frame, its true instance label image (read one at a time: a lazy mapping keeps
+        only the run-length codes in memory).
     min_area_px : float
         True fragments of a smaller visible area are crowd regions (neither found nor missed).
     """
     if not min_area_px >= 0:
         raise InputError(f"is {min_area_px}", field="min_area_px", expected="≥ 0")
-    images: list[dict[str, Any]] = []
-    true_annotations: list[dict[str, Any]] = []
-    found_annotations: list[dict[str, Any]] = []
-    most = 0
-    for image_id, (key, labels) in enumerate(truth.items(), start=1):
+    frames = []
+    for key, labels in truth.items():
         labels = np.asarray(labels)
         if labels.ndim != 2 or not np.issubdtype(labels.dtype, np.integer):
             raise InputError(
@@ -201,15 +206,25 @@ def average_precision(
                 expected="an (H, W) integer label image",
             )
         height, width = labels.shape
-        images.append({"id": image_id, "width": int(width), "height": int(height)})
-        true_annotations += _truth_annotations(
-            labels, image_id, len(true_annotations) + 1, min_area_px
-        )
-        rows = detections.get(key, ())
-        most = max(most, len(rows))
-        found_annotations += _detection_annotations(
-            rows, (height, width), image_id, len(found_annotations) + 1
-        )
+        true = _truth_annotations(labels, min_area_px)
+        found = _detection_annotations(detections.get(key, ()), (height, width))
+        frames.append((height, width, tuple(true), tuple(found)))
+    return FrameAnnotations(tuple(frames))
+
+
+def score(*parts: FrameAnnotations) -> AveragePrecision:
+    """Mask and box AP of the frames of all ``parts`` together (module docstring)."""
+    images: list[dict[str, Any]] = []
+    true_annotations: list[dict[str, Any]] = []
+    found_annotations: list[dict[str, Any]] = []
+    most = 0
+    for height, width, true, found in (frame for part in parts for frame in part.frames):
+        image_id = len(images) + 1
+        images.append({"id": image_id, "width": width, "height": height})
+        for source, target in ((true, true_annotations), (found, found_annotations)):
+            for annotation in source:  # ids from 1: COCOeval takes 0 for "unmatched"
+                target.append({**annotation, "id": len(target) + 1, "image_id": image_id})
+        most = max(most, len(found))
     truth_set = _dataset(images, true_annotations)
     found_set = _dataset(images, found_annotations)
     limit = max(100, most)
@@ -224,3 +239,14 @@ def average_precision(
         detections=len(found_annotations),
         fragments=sum(1 for a in true_annotations if not a["iscrowd"]),
     )
+
+
+def average_precision(
+    detections: Mapping[Hashable, Sequence[Mapping[str, Any]]],
+    truth: Mapping[Hashable, np.ndarray],
+    *,
+    min_area_px: float = 0.0,
+) -> AveragePrecision:
+    """Mask and box AP of the detections of the frames in ``truth`` (module docstring;
+    the parameters are those of :func:`frame_annotations`)."""
+    return score(frame_annotations(detections, truth, min_area_px=min_area_px))

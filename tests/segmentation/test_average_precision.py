@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from fragtrack.errors import InputError
-from fragtrack.segmentation.average_precision import average_precision, contour_mask
+from fragtrack.segmentation.average_precision import (
+    average_precision,
+    contour_mask,
+    frame_annotations,
+    score,
+)
 from fragtrack.segmentation.contours import outer_contour
 
 SHAPE = (80, 100)
@@ -94,6 +99,20 @@ def test_missing_and_extra_detections():
     # A detection in another frame than its fragment's is false there and misses here.
     moved = average_precision({1: [first, second]}, {0: labels, 1: np.zeros(SHAPE, np.int32)})
     assert moved.mask_ap50 == 0.0 and moved.frames == 2
+
+
+def test_frames_pool_across_parts():
+    """All found in one experiment, none in the other: 2 of 4 found, ranked first."""
+    labels, _ = _squares()
+    found = [_detection(labels == 1), _detection(labels == 2)]
+    hit = frame_annotations({"a": found}, {"a": labels})
+    miss = frame_annotations({}, {"a": labels})
+    assert score(hit).mask_ap50 == 1.0 and score(miss).mask_ap50 == 0.0
+    pooled = score(hit, miss)
+    assert pooled.mask_ap50 == pytest.approx(PART) and pooled.box_ap == pytest.approx(PART)
+    assert (pooled.frames, pooled.detections, pooled.fragments) == (2, 2, 4)
+    together = average_precision({0: found}, {0: labels, 1: labels})
+    assert together == pooled
 
 
 def test_fragments_below_the_smallest_area_are_neither_found_nor_missed():
