@@ -36,6 +36,7 @@ from fragtrack.steps.declared import Step, StepContext, WorkUnit
 from fragtrack.steps.opened import open_for_step
 
 DEFAULT_CHUNK = 100
+_FRAMES_IN_MEMORY = 8
 _MAX_LISTED = 10
 
 Progress = Callable[[int], None]
@@ -117,17 +118,25 @@ def segment_chunk(
     """
     skipped: dict[int, str] = {}
     segment = frame_segmenter(model, config)
-    frames, kept = _read_chunk(experiment.frames(camera_id), list(numbers), skipped)
-    detections = segment_frames(
-        frames,
-        np.asarray(kept, dtype=np.int64),
-        model,
-        config,
-        camera_id=camera_id,
-        experiment_id=experiment.experiment_id,
-        fps=experiment.fps,
-        segment=segment,
-    )
+    source = experiment.frames(camera_id)
+    numbers = list(numbers)
+    tables = []
+    # A few frames at a time: a chunk of 1024² frames would otherwise sit in memory whole.
+    for start in range(0, len(numbers), _FRAMES_IN_MEMORY):
+        frames, kept = _read_chunk(source, numbers[start : start + _FRAMES_IN_MEMORY], skipped)
+        tables.append(
+            segment_frames(
+                frames,
+                np.asarray(kept, dtype=np.int64),
+                model,
+                config,
+                camera_id=camera_id,
+                experiment_id=experiment.experiment_id,
+                fps=experiment.fps,
+                segment=segment,
+            )
+        )
+    detections = concat_detections(tables)
     return detections, skipped
 
 
