@@ -19,6 +19,7 @@ Run: ``.venv/bin/python -m benchmarks.bench_maskrcnn [--weights W.pt] [--iterati
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Mapping
@@ -36,9 +37,11 @@ from fragtrack.config import MaskRCNNConfig, MaskRCNNTrainConfig, SegmentationCo
 from fragtrack.errors import GeometryError
 from fragtrack.io.maskrcnn_weights import read_weights, write_weights
 from fragtrack.segmentation import build_background
+from fragtrack.segmentation.auto import segment_frame_auto
 from fragtrack.segmentation.average_precision import average_precision, contour_mask
 from fragtrack.segmentation.background import BackgroundModel, segment_frame
 from fragtrack.segmentation.maskrcnn import (
+    TrainingCrop,
     build_model,
     network_from_weights,
     segment_frame_maskrcnn,
@@ -122,6 +125,33 @@ def build_crops(
                 new = training_crops(r.image, r.mask, model, SegmentationConfig(), config)
                 counts[scenario] += len(new)
                 crops.extend(new)
+    return crops, counts
+
+
+def cached_crops(
+    cache: Path | None,
+    plans: int,
+    frames: int,
+    config: MaskRCNNConfig,
+    first_seed: int,
+    scenarios: tuple[str, ...],
+) -> tuple[list, dict]:
+    """:func:`build_crops`, kept in ``cache`` (a torch file of tensors only) and read back
+    from it when it was made with the same arguments."""
+    key = {"plans": plans, "frames": frames, "seed": first_seed, "scenarios": list(scenarios)}
+    if cache is not None and cache.is_file():
+        saved = torch.load(cache, weights_only=True)
+        if saved["key"] == key:
+            crops = [TrainingCrop(*parts) for parts in saved["crops"]]
+            return crops, saved["counts"]
+    crops, counts = build_crops(plans, frames, config, first_seed, scenarios)
+    if cache is not None:
+        payload = {
+            "key": key,
+            "counts": counts,
+            "crops": [(c.image, c.masks, c.boxes) for c in crops],
+        }
+        torch.save(payload, cache)
     return crops, counts
 
 
@@ -234,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--score", type=float, default=MaskRCNNConfig().score)
     parser.add_argument("--scenarios", default=",".join(_SCENARIOS))
     parser.add_argument("--train-scenarios", default=",".join(_TRAIN_SCENARIOS))
+    parser.add_argument("--crops-cache", type=Path, help="keep the training crops in this file")
+    parser.add_argument("--max-crop-px", type=int, default=MaskRCNNTrainConfig().max_crop_px)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     config = replace(MaskRCNNConfig(), score=args.score)
@@ -241,7 +273,8 @@ def main(argv: list[str] | None = None) -> int:
         start = time.time()
         if args.train_seed + args.train_plans > _TEST_SEED:
             parser.error("training seeds would reach the test seeds")
-        crops, counts = build_crops(
+        crops, counts = cached_crops(
+            args.crops_cache,
             args.train_plans,
             args.frames,
             config,
@@ -253,7 +286,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{time.time() - start:.0f} s"
         )
         train_config = MaskRCNNTrainConfig(
-            iterations=args.iterations, learning_rate=args.learning_rate
+            iterations=args.iterations,
+            learning_rate=args.learning_rate,
+            max_crop_px=args.max_crop_px,
         )
         if args.init:
             earlier = read_weights(args.init)
@@ -276,14 +311,23 @@ def main(argv: list[str] | None = None) -> int:
             "frames_per_camera": args.frames,
             "crops": len(crops),
             "iterations": args.iterations,
+            "max_crop_px": args.max_crop_px,
+            "learning_rate": args.learning_rate,
+            "command": "python -m benchmarks.bench_maskrcnn " + " ".join(sys.argv[1:]),
+            "training_s": round(time.time() - start),
             "final_loss": float(np.mean(losses[-50:])),
         }
-        write_weights(args.weights, weights_of(model, train_config.fpn_channels, training))
+        write_weights(
+            args.weights, weights_of(model, train_config.fpn_channels, training), half=True
+        )
     network = network_from_weights(read_weights(args.weights))
     segmentation = SegmentationConfig()
     methods: dict[str, Segmenter] = {
         "background": lambda image, model: segment_frame(image, model, segmentation),
         "maskrcnn": lambda image, model: segment_frame_maskrcnn(
+            image, model, network, segmentation, config
+        ),
+        "auto": lambda image, model: segment_frame_auto(
             image, model, network, segmentation, config
         ),
     }

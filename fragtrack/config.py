@@ -165,6 +165,7 @@ class MaskRCNNTrainConfig(Checked):
         "weight_decay": (0, None),
         "fpn_channels": (8, None),
         "frames_per_camera": (1, None),
+        "max_crop_px": (32, None),
         "threads": (1, None),
     }
 
@@ -176,6 +177,9 @@ class MaskRCNNTrainConfig(Checked):
     fpn_channels: int = 64
     frames_per_camera: int = 40
     """Frames drawn (evenly spaced) from each camera of each training experiment."""
+    max_crop_px: int = 256
+    """Crops larger than this are cut to a window of this size around one of their fragments
+    for each iteration (the network is convolutional: it sees whole crops at inference)."""
     threads: int = 2
     device: Literal["auto", "cpu", "cuda"] = "auto"
 

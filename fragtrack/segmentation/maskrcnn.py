@@ -263,10 +263,37 @@ def training_crops(
     return crops
 
 
-def _augment(crop: TrainingCrop, rng: np.random.Generator) -> tuple[torch.Tensor, dict]:
+def _window(
+    image: torch.Tensor, masks: torch.Tensor, size: int, rng: np.random.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A ``size`` × ``size`` window of a larger crop (centred near one of its fragments when
+    it has any), with the fragments that keep at least ``_MIN_INSTANCE_PX`` pixels in it."""
+    _, h, w = image.shape
+    if h <= size and w <= size:
+        return image, masks
+    if len(masks):
+        rows, cols = torch.nonzero(masks[int(rng.integers(len(masks)))], as_tuple=True)
+        k = int(rng.integers(len(rows)))
+        centre_v, centre_u = int(rows[k]), int(cols[k])
+    else:
+        centre_v, centre_u = int(rng.integers(h)), int(rng.integers(w))
+    v0 = int(np.clip(centre_v - size // 2, 0, max(h - size, 0)))
+    u0 = int(np.clip(centre_u - size // 2, 0, max(w - size, 0)))
+    image = image[:, v0 : v0 + size, u0 : u0 + size]
+    masks = masks[:, v0 : v0 + size, u0 : u0 + size]
+    keep = masks.flatten(1).sum(dim=1) >= _MIN_INSTANCE_PX
+    return image, masks[keep]
+
+
+def _augment(
+    crop: TrainingCrop, rng: np.random.Generator, max_crop_px: int | None = None
+) -> tuple[torch.Tensor, dict]:
     """The paper's augmentations: flips, rotations (by multiples of 90° so that the pixel grid
-    stays exact), brightness, contrast and sharpness."""
+    stays exact), brightness, contrast and sharpness; crops larger than ``max_crop_px`` are
+    cut to a window of that size."""
     image, masks = crop.image, crop.masks
+    if max_crop_px is not None:
+        image, masks = _window(image, masks, max_crop_px, rng)
     turns = int(rng.integers(4))
     if turns:
         image, masks = torch.rot90(image, turns, (1, 2)), torch.rot90(masks, turns, (1, 2))
@@ -352,7 +379,7 @@ def train(
     losses = []
     for step in range(config.iterations):
         batch = [crops[int(i)] for i in rng.integers(len(crops), size=config.batch_size)]
-        images, targets = zip(*(_augment(c, rng) for c in batch), strict=True)
+        images, targets = zip(*(_augment(c, rng, config.max_crop_px) for c in batch), strict=True)
         loss_parts = model(
             [image.to(device) for image in images],
             [{key: value.to(device) for key, value in t.items()} for t in targets],
