@@ -86,12 +86,13 @@ def test_a_missing_weights_file_stops_the_run_before_any_experiment(archive, tmp
     assert not (store / "exp-000").exists()
 
 
-def test_method_maskrcnn_without_weights_names_the_setting(archive, tmp_path, capsys):
+def test_a_missing_weights_file_in_the_settings_names_the_setting(archive, tmp_path, capsys):
     config = tmp_path / "run.yaml"
-    config.write_text("segmentation:\n  method: maskrcnn\n")
+    config.write_text(f"segmentation:\n  method: auto\n  maskrcnn: {{weights: {tmp_path}/x.pt}}\n")
     args = ["run", str(archive), "--store", str(tmp_path / "s"), "--in-process", "--quiet"]
     assert main([*args, "--config", str(config)]) == 2
-    assert "segmentation.maskrcnn.weights" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "segmentation.maskrcnn.weights" in err and "x.pt" in err
 
 
 def test_new_weights_change_the_segmentation_cache_key(weights, tmp_path):
