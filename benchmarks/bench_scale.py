@@ -13,8 +13,9 @@ memory (``psutil``, every 0.1 s; the peak of the sum is reported, with the large
 
 ``segment``
     The segmentation step alone over all ``--frames`` frames: each camera's chunks
-    (:func:`fragtrack.steps.segment.segment_camera`) in a process of its own, as a run does on
-    two cores. Reports the wall time, the CPU time per frame and camera with the read, and the
+    (:func:`fragtrack.steps.segment.segment_chunk`, each chunk's detections written to a store
+    and dropped, as a run's chunk units do) in a process of its own, as a run does on two
+    cores. Reports the wall time, the CPU time per frame and camera with the read, and the
     read alone (every 10th frame read again).
 ``run``
     ``fragtrack run --in-process`` on the first ``--chain-frames`` frames (the whole chain).
@@ -47,7 +48,9 @@ import yaml
 from fragtrack.config import SegmentationConfig, SynthConfig
 from fragtrack.io.archive import discover_experiments, open_experiment
 from fragtrack.io.frames import open_frame_source
-from fragtrack.steps.segment import background_model, segment_camera
+from fragtrack.io.store import ArtifactStore
+from fragtrack.schema import DETECTIONS
+from fragtrack.steps.segment import DEFAULT_CHUNK, background_model, frame_chunks, segment_chunk
 from fragtrack.synth.archive import synthesize_archive
 
 POLL_S = 0.1
@@ -142,15 +145,22 @@ def chain_archive(recording: Path, work: Path, frames: int) -> Path:
     return archive
 
 
-def _segment_one(folder: str, camera_id: str) -> dict[str, Any]:
+def _segment_one(folder: str, camera_id: str, store_dir: str) -> dict[str, Any]:
     import cv2
 
     cv2.setNumThreads(1)
     experiment = open_experiment(folder, require_calibration=False)
     config = SegmentationConfig()
     model = background_model(experiment, camera_id, config)
+    store = ArtifactStore(store_dir)
     cpu, wall = time.process_time(), time.perf_counter()
-    detections, problems = segment_camera(experiment, camera_id, config, model=model)
+    found = skipped = 0
+    # As a run does: chunk by chunk, each chunk's detections written to the store and dropped.
+    chunks = frame_chunks(experiment.frame_numbers, DEFAULT_CHUNK)
+    for index, numbers in enumerate(chunks):
+        detections, lost = segment_chunk(experiment, camera_id, numbers, model, config)
+        store.write_table(f"seg/{camera_id}-{index:05d}.parquet", detections, DETECTIONS)
+        found, skipped = found + len(detections), skipped + len(lost)
     cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
     source = experiment.frames(camera_id)
     sample = list(experiment.frame_numbers)[::10]
@@ -162,8 +172,8 @@ def _segment_one(folder: str, camera_id: str) -> dict[str, Any]:
     return {
         "camera": camera_id,
         "frames": n,
-        "detections": len(detections),
-        "problems": len(problems),
+        "detections": found,
+        "problems": skipped,
         "wall_s": wall,
         "cpu_ms_per_frame": 1e3 * cpu / n,
         "read_cpu_ms_per_frame": 1e3 * read_cpu / len(sample),
@@ -174,8 +184,11 @@ def segment_recording(folder: str) -> list[dict[str, Any]]:
     """Segment every camera of ``folder``, one process per camera (what a run does on 2 cores)."""
     experiment = open_experiment(folder, require_calibration=False)
     cameras = experiment.camera_ids[:2]
+    store = Path(folder).parent.parent / "store-segment"
+    shutil.rmtree(store, ignore_errors=True)
     with ProcessPoolExecutor(len(cameras)) as pool:
-        return list(pool.map(_segment_one, [folder] * len(cameras), cameras))
+        n = len(cameras)
+        return list(pool.map(_segment_one, [folder] * n, cameras, [str(store)] * n))
 
 
 def measure_tree(command: list[str]) -> dict[str, Any]:
