@@ -47,7 +47,7 @@ from fragtrack.steps.export import EXPORT
 from fragtrack.steps.opened import open_for_step
 from fragtrack.steps.segment import BACKGROUND, SEGMENT, background_units, chunk_units
 from fragtrack.steps.shape import SHAPE
-from fragtrack.steps.track import TRACK, track_unit, tracking_cameras
+from fragtrack.steps.track import TRACK, run_cameras, track_unit
 from fragtrack.steps.validate import VALIDATE
 
 log = logging.getLogger(__name__)
@@ -260,7 +260,7 @@ def _steps(
     experiment_id, folder = job.experiment_id, job.folder
     validated = run.batch([VALIDATE.work(experiment_id, folder, digests)], "validate")[0]
     experiment = open_for_step(folder)
-    cameras = [camera.camera_id for camera in tracking_cameras(experiment)]
+    cameras = [camera.camera_id for camera in run_cameras(experiment)]
     summary = validated.reference.outputs
     backgrounds = {
         outcome.unit.arguments["camera_id"]: outcome.reference.outputs

@@ -14,6 +14,9 @@ spin rate comes from the period of its silhouettes where they repeat within the 
 hulls of several instants of a turning fragment would cut each other below it, and the
 hull-centre correction assumes that it does not turn.
 
+A fragment of an experiment with one camera gets its motion scaled by gravity and no shape
+(:mod:`fragtrack.steps.one_camera`).
+
 An error in a fragment fails that fragment's unit only (recorded with its traceback); the
 export writes it into the fragments table with status ``failed``.
 """
@@ -52,6 +55,7 @@ from fragtrack.shape.rotating.turning import (
 )
 from fragtrack.shape.uncertainty import uncertainty_columns
 from fragtrack.steps.declared import Step, StepContext
+from fragtrack.steps.one_camera import one_camera_fragment, single_camera
 from fragtrack.steps.track import tracking_cameras
 from fragtrack.tracking.centre import registered_centres
 from fragtrack.tracking.free_flight import FLIGHT_VELOCITY, flight_of_track, launch_columns
@@ -256,16 +260,23 @@ def shape_fragment_action(
     outputs = context.outputs
     experiment = context.experiment()
     gravity = np.asarray(tracking.gravity_mm_s2 or experiment.gravity_rig_mm_s2, np.float64)
-    row, written = reconstruct_one(
-        outputs,
-        experiment,
-        outputs.read_tracking(),
-        fragment_id,
-        shape,
-        motion,
-        shipped_prior(),
-        gravity,
-    )
+    camera = single_camera(experiment)
+    if camera is not None:  # motion scaled by gravity, no shape
+        row, rows = one_camera_fragment(
+            experiment, outputs.read_tracking(), fragment_id, camera, gravity
+        )
+        written = outputs.write_centred_track(fragment_id, rows)
+    else:
+        row, written = reconstruct_one(
+            outputs,
+            experiment,
+            outputs.read_tracking(),
+            fragment_id,
+            shape,
+            motion,
+            shipped_prior(),
+            gravity,
+        )
     outputs.delete_fragment_outputs(fragment_id, keep=written)  # an earlier run's, not ours
     return {**written, **outputs.write_fragment_row(fragment_id, from_records([row], FRAGMENTS))}
 

@@ -22,6 +22,7 @@ from fragtrack.io.experiment_store import Outputs
 from fragtrack.records import Camera
 from fragtrack.schema import MATCHES, POINTS, TRACKS, empty
 from fragtrack.steps.declared import Step, StepContext, WorkUnit
+from fragtrack.steps.one_camera import ONE_CAMERA, single_camera, view_tracks
 from fragtrack.steps.segment import (
     DEFAULT_CHUNK,
     concat_detections,
@@ -127,6 +128,13 @@ def tracking_cameras(experiment: Experiment) -> tuple[Camera, Camera]:
     return cam_a, cam_b
 
 
+def run_cameras(experiment: Experiment) -> tuple[Camera, ...]:
+    """The cameras the experiment is segmented and tracked with: its one camera
+    (:mod:`fragtrack.steps.one_camera`), else the two of :func:`tracking_cameras`."""
+    camera = single_camera(experiment)
+    return (camera,) if camera is not None else tracking_cameras(experiment)
+
+
 def track_detections(
     experiment: Experiment,
     detections: pd.DataFrame,
@@ -135,10 +143,13 @@ def track_detections(
 ) -> TrackingResult:
     """Match, triangulate, track and smooth the detections of both cameras.
 
+    An experiment with one camera gets its image tracks instead, the 3D columns NaN
+    (:func:`fragtrack.steps.one_camera.view_tracks`; no matches, no points).
+
     Parameters
     ----------
     experiment : Experiment
-        With a rig of two cameras (:func:`tracking_cameras`).
+        With a rig of two cameras (:func:`tracking_cameras`) or of one.
     detections : pandas.DataFrame
         The :data:`~fragtrack.schema.DETECTIONS` rows of both cameras (camera A's first).
     config : PipelineConfig
@@ -149,8 +160,33 @@ def track_detections(
     -------
     TrackingResult
     """
-    cam_a, cam_b = tracking_cameras(experiment)
     found = list(problems)
+    camera = single_camera(experiment)
+    if camera is not None:
+        found.append(f"{ONE_CAMERA}: no shape, a two-view hull needs two cameras")
+        matches, points = empty(MATCHES), empty(POINTS)
+        partial = partial_detections(detections)
+        tracks = view_tracks(experiment, detections, camera, config.tracking, partial)
+    else:
+        matches, points, tracks = _stereo_tracks(experiment, detections, config)
+    found.extend(_summarize(experiment, detections, matches, points))
+    if len(tracks) == 0:
+        found.append("no fragment was tracked")
+    return TrackingResult(
+        experiment_id=experiment.experiment_id,
+        detections=detections,
+        matches=matches,
+        points=points,
+        tracks=tracks,
+        problems=tuple(found),
+    )
+
+
+def _stereo_tracks(
+    experiment: Experiment, detections: pd.DataFrame, config: PipelineConfig
+) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
+    """Matches, points and smoothed tracks of the two tracking cameras."""
+    cam_a, cam_b = tracking_cameras(experiment)
     if len(detections):
         matches = match_detections(
             detections, cam_a, cam_b, config.stereo, experiment_id=experiment.experiment_id
@@ -174,27 +210,16 @@ def track_detections(
         tracks = empty(TRACKS)
     if len(tracks):
         tracks = smooth_tracks(tracks, config.motion)
-    found.extend(_summarize(experiment, detections, matches, points))
-    if len(tracks) == 0:
-        found.append("no fragment was tracked")
-    return TrackingResult(
-        experiment_id=experiment.experiment_id,
-        detections=detections,
-        matches=matches,
-        points=points,
-        tracks=tracks,
-        problems=tuple(found),
-    )
+    return matches, points, tracks
 
 
 def track_experiment(
     experiment: Experiment, config: PipelineConfig, *, chunk_size: int = DEFAULT_CHUNK
 ) -> TrackingResult:
-    """Segment both tracking cameras and track, all in memory (no store, no cache): the
+    """Segment the tracking cameras and track, all in memory (no store, no cache): the
     computation of the segmentation and track steps in one call, for tests and benchmarks."""
-    cam_a, cam_b = tracking_cameras(experiment)
     tables, problems = [], []
-    for camera in (cam_a, cam_b):
+    for camera in run_cameras(experiment):
         detections, lines = segment_camera(
             experiment, camera.camera_id, config.segmentation, chunk_size=chunk_size
         )

@@ -42,7 +42,7 @@ _MAD_TO_SIGMA = 1.4826
 class MonocularConfig:
     """Settings of the one-camera free-flight fit."""
 
-    max_relative_depth_sigma: float = 0.05
+    max_relative_depth_sigma: float = 0.2
     """Largest relative standard uncertainty of the depth at which the scale is reported."""
     min_frames: int = 12
     """Fewest fitted frames (6 unknowns, 2 numbers a frame)."""
@@ -50,6 +50,12 @@ class MonocularConfig:
     """Frames farther than this many robust sigmas from the robust fit are left out."""
     noise_floor_px: float = 0.005
     """Lower bound of the robust residual scale (pixels)."""
+    offset_fraction: float = 0.05
+    """Allowance for the constant offset of a silhouette centroid from the projected centre
+    of mass, as a fraction of the silhouette's size."""
+    drift_fraction: float = 0.004
+    """Allowance for the offset's linear and quadratic drift over the track (the view of
+    the fragment changes as it moves), as a fraction of the silhouette's size."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,6 +134,22 @@ def _start(xy: np.ndarray, tau: np.ndarray, g: np.ndarray) -> np.ndarray:
     return np.array([xy[0, 0], xy[0, 1], 0.0, slope[0], slope[1], 0.0])
 
 
+def _systematic(
+    sensitivity: np.ndarray, tau: np.ndarray, size_px: float, config: MonocularConfig
+) -> np.ndarray:
+    """(6, 6) covariance of the parameters from a centroid offset ``c + d1 τ + d2 τ²`` per
+    image axis (pixels), given the fit's sensitivity ``(JᵀJ)⁻¹ Jᵀ`` (6, 2N) to its data."""
+    n = len(tau)
+    design = np.zeros((2 * n, 6))
+    for axis in range(2):
+        design[axis::2, axis] = 1.0
+        design[axis::2, 2 + axis] = tau
+        design[axis::2, 4 + axis] = tau**2
+    sigma = size_px * np.array([config.offset_fraction] * 2 + [config.drift_fraction] * 4)
+    effect = sensitivity @ design * sigma[None, :]
+    return effect @ effect.T
+
+
 def _inflation(residual: np.ndarray) -> float:
     """Variance factor ``(1 + ρ) / (1 − ρ)`` of the residuals' lag-one autocorrelation ``ρ``
     (per image axis, averaged; at least 1)."""
@@ -148,8 +170,16 @@ def fit_monocular(
     camera: Camera,
     gravity_rig_mm_s2: np.ndarray,
     config: MonocularConfig = MonocularConfig(),
+    *,
+    size_px: float | None = None,
 ) -> MonocularFit:
     """Fit the free flight of one track seen by one camera (see the module docstring).
+
+    With the silhouette's size, the uncertainties also carry the systematic part: a
+    centroid offset from the centre of mass that is constant, or drifts linearly or
+    quadratically over the track (std ``config.offset_fraction`` and
+    ``config.drift_fraction`` times ``size_px`` per image axis), propagated through the fit.
+    A drift that bends the image track like gravity does is what limits the depth.
 
     Parameters
     ----------
@@ -162,6 +192,9 @@ def fit_monocular(
     gravity_rig_mm_s2 : (3,) ndarray
         Known gravity in the rig frame.
     config : MonocularConfig
+    size_px : float, optional
+        The silhouette's size (equivalent diameter, pixels); without it the uncertainties
+        carry the residuals' noise only.
 
     Returns
     -------
@@ -216,9 +249,12 @@ def fit_monocular(
     mask[np.flatnonzero(keep)[inliers]] = True
     rms = float(np.sqrt(np.mean(r**2)))
     try:
-        covariance_q = variance * np.linalg.inv(final.jac.T @ final.jac)
+        inverse = np.linalg.inv(final.jac.T @ final.jac)
     except np.linalg.LinAlgError:
         return MonocularFit("depth_unobservable", None, float("nan"), float("nan"), rms, mask)
+    covariance_q = variance * inverse
+    if size_px is not None and size_px > 0:
+        covariance_q += _systematic(inverse @ final.jac.T, tau[inliers], size_px, config)
     w, w_sigma = float(final.x[2]), float(np.sqrt(max(covariance_q[2, 2], 0.0)))
     depth = 1.0 / w if w > 0 else float("nan")
     depth_sigma = w_sigma / w**2 if w > 0 else float("nan")
