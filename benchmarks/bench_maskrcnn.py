@@ -1,10 +1,12 @@
 """Train the fragment Mask R-CNN on synthetic frames and score it against background subtraction.
 
 Training frames come from synthetic experiment plans (:mod:`fragtrack.synth`, 5 fragments,
-1024², 12-bit with sensor noise), rendered in memory: ``--train-plans`` plans cycling through
-the ``overlap``, ``shadow`` and ``clean`` scenarios, ``--frames`` evenly spaced frames of each
-camera. Crops and targets are those of :func:`fragtrack.segmentation.maskrcnn.training_crops`
-(the true instance masks of the renderer). Held-out plans (other seeds) of the ``overlap``,
+1024² with sensor noise), rendered in memory: ``--train-plans`` plans cycling through the
+``overlap``, ``shadow``, ``dust`` and ``clean`` scenarios, each with its rig, bit depth and
+shape family drawn by :func:`varied_config`, ``--frames`` evenly spaced frames of each camera
+(kept in ``--crops-cache`` for the next run). Crops and targets are those of
+:func:`fragtrack.segmentation.maskrcnn.training_crops` (the true instance masks of the
+renderer). Held-out plans (other seeds) of the ``overlap``,
 ``shadow``, ``dust`` and ``clean`` scenarios are then segmented by each method, frame by frame,
 and every detection's contour is filled (a pixel whose centre lies inside) and matched to the
 true visible masks (Hungarian on IoU, a match needs IoU ≥ 0.5): precision, recall and mean
@@ -12,8 +14,13 @@ IoU per scenario and method, for the fragments of ≥ 20 px visible area; next t
 paper's mask and box AP@0.5 and AP@[.5:.95] (``pycocotools``,
 :mod:`fragtrack.segmentation.average_precision`; smaller fragments are crowd regions there).
 
+The test plans are on the generator's default rig and shapes, or (``--test-rig unseen``) on
+:func:`unseen_config`'s rig, bit depth and shape families, none of which training saw; each
+method's time per frame is printed too.
+
 Run: ``.venv/bin/python -m benchmarks.bench_maskrcnn [--weights W.pt] [--iterations N]
-[--train-plans P] [--test-plans Q] [--skip-train] [--init W0.pt --train-seed S]``.
+[--train-plans P] [--test-plans Q] [--skip-train] [--test-rig unseen]
+[--init W0.pt --train-seed S]``.
 """
 
 from __future__ import annotations
@@ -182,10 +189,33 @@ def score_frame(rows: list[dict], truth: np.ndarray) -> tuple[int, int, int, lis
     return int(good.sum()), len(kept), len(ids), list(iou[r, c][good])
 
 
+def unseen_config(scenario: str) -> SynthConfig:
+    """Test plans on what training never saw: a 900 mm rig with a 220 mm field of view (training
+    drew 250–700 mm and 90–200 mm), 8-bit frames and the flake and concave shape families."""
+    field_of_view = 220.0
+    volume_scale = (field_of_view / SynthConfig().field_of_view_mm) ** 3
+    return SynthConfig(
+        fragments=5,
+        frames=500,
+        size_px=1024,
+        scenario=scenario,
+        bit_depth=8,
+        working_distance_mm=900.0,
+        field_of_view_mm=field_of_view,
+        volume_range_mm3=(100.0 * volume_scale, 20_000.0 * volume_scale),
+        shape_kinds=("flake", "concave"),
+    )
+
+
 def evaluate(
-    methods: Mapping[str, Segmenter], plans: int, frames: int, scenarios: tuple[str, ...]
+    methods: Mapping[str, Segmenter],
+    plans: int,
+    frames: int,
+    scenarios: tuple[str, ...],
+    test_config: Callable[[str], SynthConfig] | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Each method on held-out frames of each scenario.
+    """Each method on held-out frames of each scenario (the generator's default rig and shapes,
+    or ``test_config(scenario)``).
 
     Returns
     -------
@@ -200,12 +230,15 @@ def evaluate(
         truth: dict[tuple, np.ndarray] = {}
         found: dict[str, dict[tuple, list[dict]]] = {method: {} for method in methods}
         for i in tqdm(range(plans), desc=f"test {scenario}"):
-            for _, camera_id, model, rendered in _views(_TEST_SEED + i, scenario, frames):
+            synth = test_config(scenario) if test_config is not None else None
+            for _, camera_id, model, rendered in _views(_TEST_SEED + i, scenario, frames, synth):
                 for n, r in enumerate(rendered):
                     key = (i, camera_id, n)
                     truth[key] = r.mask.astype(np.uint16)
                     for method, segment in methods.items():
+                        start = time.perf_counter()
                         found[method][key] = segment(r.image, model)
+                        seconds = time.perf_counter() - start
                         tp, n_det, n_true, ious = score_frame(found[method][key], r.mask)
                         rows.append(
                             {
@@ -216,6 +249,7 @@ def evaluate(
                                 "detections": n_det,
                                 "fragments": n_true,
                                 "iou_sum": float(np.sum(ious)),
+                                "seconds": seconds,
                             }
                         )
         for method, detections in found.items():
@@ -239,9 +273,11 @@ def summarize(counts: pd.DataFrame, ap: pd.DataFrame) -> pd.DataFrame:
     summary["precision"] = summary.tp / summary.detections
     summary["recall"] = summary.tp / summary.fragments
     summary["mean_iou"] = summary.iou_sum / summary.tp
+    frames = counts.groupby(["scenario", "method"]).size()
+    summary["ms_per_frame"] = 1000.0 * summary.seconds / frames
     summary = summary.join(ap.set_index(["scenario", "method"]))
     columns = ["fragments", "detections", "tp", "precision", "recall", "mean_iou"]
-    return summary[[*columns, "mask_ap50", "mask_ap", "box_ap50", "box_ap"]]
+    return summary[[*columns, "mask_ap50", "mask_ap", "box_ap50", "box_ap", "ms_per_frame"]]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -256,7 +292,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames", type=int, default=8)
     parser.add_argument("--test-plans", type=int, default=3)
     parser.add_argument("--test-frames", type=int, default=10)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (more than the free cores thrash)"
+    )
     parser.add_argument("--skip-train", action="store_true")
     parser.add_argument("--init", help="continue training these weights")
     parser.add_argument("--learning-rate", type=float, default=MaskRCNNTrainConfig().learning_rate)
@@ -264,6 +302,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--score", type=float, default=MaskRCNNConfig().score)
     parser.add_argument("--scenarios", default=",".join(_SCENARIOS))
     parser.add_argument("--train-scenarios", default=",".join(_TRAIN_SCENARIOS))
+    parser.add_argument(
+        "--test-rig",
+        choices=("default", "unseen"),
+        default="default",
+        help="test on the generator's default rig and shapes, or on unseen_config's",
+    )
     parser.add_argument("--crops-cache", type=Path, help="keep the training crops in this file")
     parser.add_argument("--max-crop-px", type=int, default=MaskRCNNTrainConfig().max_crop_px)
     args = parser.parse_args(argv)
@@ -333,7 +377,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     start = time.time()
     scenarios = tuple(args.scenarios.split(","))
-    counts, ap = evaluate(methods, args.test_plans, args.test_frames, scenarios)
+    test_config = unseen_config if args.test_rig == "unseen" else None
+    counts, ap = evaluate(methods, args.test_plans, args.test_frames, scenarios, test_config)
     print(f"evaluated in {time.time() - start:.0f} s")
     with pd.option_context("display.width", 160, "display.max_columns", 20):
         print(summarize(counts, ap).round(4))
