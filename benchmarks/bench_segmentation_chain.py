@@ -17,6 +17,7 @@ import argparse
 import dataclasses
 import json
 import os
+import shutil
 import time
 from pathlib import Path
 
@@ -90,7 +91,9 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for scenario in args.scenarios.split(","):
         archive = args.out / f"{scenario}-s{args.seed}" / "archive"
-        if not archive.exists():
+        made = archive.parent / "archive-complete"
+        if not made.exists():  # a half-made archive (a killed run) is made anew
+            shutil.rmtree(archive, ignore_errors=True)
             synth = dataclasses.replace(
                 SynthConfig(),
                 fragments=args.fragments,
@@ -101,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
                 workers=min(2, os.cpu_count() or 1),
             )
             synthesize_archive(archive, synth)
+            made.touch()
         for method in args.methods.split(","):
             store = args.out / f"{scenario}-s{args.seed}" / f"store-{method}"
             figures = run_method(archive, store, method, args.weights)
