@@ -21,9 +21,19 @@ caller (``OPENBLAS_NUM_THREADS=1`` unless set): the Prefect path runs tasks in t
 several multi-threaded BLAS calls at once on two cores, or next to other load, slowed either
 path by up to 4× at random (measured 2026-12-13).
 
+Two more modes measure the archive on two workers against its experiments run one after the
+other (in-process, before and after; their mean divided by two is what two workers could do):
+
+* ``--mode dask``: the archive flow on a local Prefect server with every experiment's tasks on
+  one ``distributed.LocalCluster`` of two single-threaded worker processes
+  (``orchestration.task_runner: dask``, ``dask_address`` the cluster's scheduler);
+* ``--mode process-pool``: a Prefect process work pool with two ``prefect worker start
+  --limit 1`` workers; every experiment is a flow run of a deployment of the experiment flow
+  (each starts a Python process of its own, as a worker does), all submitted at once.
+
 Usage: ``.venv/bin/python -m benchmarks.bench_orchestration [--experiments 26] [--archive DIR]
-[--mode server|ephemeral]`` (``--archive`` keeps the synthesized archive in DIR and reuses
-it on the next call).
+[--mode server|ephemeral|dask|process-pool]`` (``--archive`` keeps the synthesized archive in
+DIR and reuses it on the next call).
 """
 
 from __future__ import annotations
@@ -99,9 +109,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", type=int, default=256)
     parser.add_argument("--max-concurrent", type=int, default=4)
     parser.add_argument("--archive", type=Path, help="keep (and reuse) the archive here")
-    parser.add_argument("--mode", choices=("server", "ephemeral"), default="server")
+    parser.add_argument(
+        "--mode", choices=("server", "ephemeral", "dask", "process-pool"), default="server"
+    )
     args = parser.parse_args(argv)
     load = os.getloadavg()
+    if args.mode in ("dask", "process-pool"):
+        return _two_workers(args, load)
     home = tempfile.mkdtemp(prefix="fragtrack-bench-prefect-")
     os.environ["PREFECT_HOME"] = home
     os.environ.pop("PREFECT_API_URL", None)
@@ -213,6 +227,191 @@ def main(argv: list[str] | None = None) -> int:
         f"{100 * (cpu + cpu_server - cpu_in_process) / cpu_in_process:7.1f} %"
     )
     print(f"rerun / first run:      {100 * second_s / first_s:7.1f} %")
+    print(f"load average at the start: {load[0]:.1f}, at the end: {os.getloadavg()[0]:.1f}")
+    return 0
+
+
+def _prefect_env(home: str) -> None:
+    os.environ["PREFECT_HOME"] = home
+    os.environ.pop("PREFECT_API_URL", None)
+    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
+    os.environ.setdefault("DO_NOT_TRACK", "1")
+    os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy is imported
+
+
+def _on_dask(archive: Path, store_url: str, max_concurrent: int) -> dict:
+    """The archive flow with every experiment's tasks on one two-worker Dask cluster."""
+    from distributed import LocalCluster
+
+    from flows.archive import archive_flow
+
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        config = {
+            "orchestration": {"task_runner": "dask", "dask_address": cluster.scheduler_address}
+        }
+        return archive_flow(
+            archive_url=str(archive),
+            store_url=store_url,
+            config=config,
+            max_concurrent=max_concurrent,
+        )
+
+
+async def _deploy_experiment_flow(pool: str) -> str:
+    """A process work pool and a deployment of the experiment flow from this checkout."""
+    from prefect.client.orchestration import get_client
+    from prefect.client.schemas.actions import WorkPoolCreate
+    from prefect.workers.utilities import get_default_base_job_template_for_infrastructure_type
+
+    repo = str(Path(__file__).resolve().parents[1])
+    async with get_client() as client:
+        template = await get_default_base_job_template_for_infrastructure_type("process")
+        await client.create_work_pool(
+            WorkPoolCreate(name=pool, type="process", base_job_template=template)
+        )
+        flow_id = await client.create_flow_from_name("fragtrack-experiment")
+        await client.create_deployment(
+            flow_id=flow_id,
+            name="bench",
+            work_pool_name=pool,
+            entrypoint="flows/experiment.py:experiment_flow",
+            path=repo,
+            pull_steps=[{"prefect.deployments.steps.set_working_directory": {"directory": repo}}],
+        )
+    return "fragtrack-experiment/bench"
+
+
+async def _run_deployments(deployment: str, runs: list[dict], timeout_s: float) -> list[str]:
+    """Submit one flow run per parameter set at once; wait until all are final."""
+    import asyncio
+
+    from prefect.client.orchestration import get_client
+    from prefect.deployments import run_deployment
+
+    async with get_client() as client:
+        submitted = [
+            await run_deployment(
+                deployment, client=client, parameters=p, timeout=0, as_subflow=False
+            )
+            for p in runs
+        ]
+        deadline = time.monotonic() + timeout_s
+        while True:
+            states = [(await client.read_flow_run(run.id)).state for run in submitted]
+            if all(state is not None and state.is_final() for state in states):
+                return [state.name for state in states]
+            if time.monotonic() > deadline:
+                raise AssertionError(f"flow runs not final after {timeout_s} s: {states}")
+            await asyncio.sleep(0.5)
+
+
+def _on_process_pool(archive: Path, store_url: str, log_dir: Path) -> dict:
+    """Every experiment a flow run on a process work pool served by two workers."""
+    import asyncio
+    import signal
+    import subprocess
+
+    from prefect.settings import PREFECT_API_URL
+
+    from fragtrack.io.archive import discover_experiments
+
+    pool = "bench-process"
+    deployment = asyncio.run(_deploy_experiment_flow(pool))
+    env = {
+        **os.environ,
+        "PREFECT_API_URL": str(PREFECT_API_URL.value()),
+        "PREFECT_WORKER_QUERY_SECONDS": "1",
+        "PREFECT_WORKER_PREFETCH_SECONDS": "5",
+    }
+    prefect = str(Path(sys.executable).with_name("prefect"))
+    workers = [
+        subprocess.Popen(
+            [prefect, "worker", "start", "--pool", pool, "--type", "process", "--limit", "1"],
+            env=env,
+            stdout=(log_dir / f"worker-{index}.log").open("wb"),
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+        for index in range(2)
+    ]
+    try:
+        runs = [
+            {"experiment_dir": str(folder), "store_url": store_url, "experiment_id": folder.name}
+            for folder in discover_experiments(archive)
+        ]
+        start = time.perf_counter()
+        states = asyncio.run(_run_deployments(deployment, runs, timeout_s=3600))
+        wall = time.perf_counter() - start
+    finally:
+        for worker in workers:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(worker.pid, signal.SIGTERM)
+        for worker in workers:
+            try:
+                worker.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(worker.pid, signal.SIGKILL)
+                worker.wait(timeout=20)
+    return {"completed": states.count("Completed"), "states": states, "wall_s": wall}
+
+
+def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> int:
+    """``--mode dask`` and ``--mode process-pool`` (module docstring)."""
+    home = tempfile.mkdtemp(prefix="fragtrack-bench-prefect-")
+    _prefect_env(home)
+    from prefect.testing.utilities import prefect_test_harness
+
+    from fragtrack.config import PipelineConfig
+    from fragtrack.io.store import ArtifactStore
+    from fragtrack.steps.archive import run_archive_in_process
+
+    try:
+        with tempfile.TemporaryDirectory(prefix="fragtrack-bench-") as tmp:
+            root = Path(tmp)
+            archive = args.archive or root / "archive"
+            synth_s = _archive(archive, args)
+
+            def one_after_the_other(name: str) -> float:
+                start = time.perf_counter()
+                results = run_archive_in_process(
+                    archive, ArtifactStore(root / name), PipelineConfig()
+                )
+                assert all(r.status == "completed" for r in results), results
+                return time.perf_counter() - start
+
+            before = one_after_the_other("store-sequential-1")
+            store_url = str(root / "store-two-workers")
+            with prefect_test_harness(server_startup_timeout=120):
+                start = time.perf_counter()
+                if args.mode == "dask":
+                    result = _on_dask(archive, store_url, args.max_concurrent)
+                    wall = time.perf_counter() - start
+                else:
+                    result = _on_process_pool(archive, store_url, root)
+                    wall = result["wall_s"]
+            after = one_after_the_other("store-sequential-2")
+    finally:
+        shutil.rmtree(home, ignore_errors=True)
+    n = args.experiments
+    assert result["completed"] == n, result
+    sequential = (before + after) / 2
+    print(
+        f"experiments: {n} ({args.fragments} fragments, {args.frames} frames of "
+        f"{args.size}² px)" + (f", synthesized in {synth_s:.1f} s" if synth_s else "")
+    )
+    print(
+        f"one after the other (in-process): {sequential:7.2f} s (before {before:.2f} s, after "
+        f"{after:.2f} s); divided by two: {sequential / 2:.2f} s"
+    )
+    where = (
+        f"two-worker Dask cluster, max_concurrent {args.max_concurrent}"
+        if args.mode == "dask"
+        else "process work pool, two workers (limit 1 each), one flow run per experiment"
+    )
+    print(f"{where}: {wall:7.2f} s, {wall / (sequential / 2):.2f}× the sequential time / 2")
     print(f"load average at the start: {load[0]:.1f}, at the end: {os.getloadavg()[0]:.1f}")
     return 0
 
