@@ -28,6 +28,7 @@ from fragtrack.io.atomic import write_bytes_atomic
 from fragtrack.io.rigfile import write_rig
 from fragtrack.io.tables import write_table
 from fragtrack.io.yamlfile import write_yaml
+from fragtrack.lifeline import end_with_parent
 from fragtrack.schema import GT_FRAGMENTS, GT_POSES, GT_PROJECTIONS, from_records
 from fragtrack.synth import targets
 from fragtrack.synth.experiment import (
@@ -136,7 +137,12 @@ def _render_all(
                 progress(results[-1][0])
     else:
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        with ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=context,
+            initializer=end_with_parent,  # a killed parent leaves no renderer behind
+            initargs=(os.getpid(),),
+        ) as pool:
             futures = [
                 pool.submit(
                     _worker_job, str(folder), plan.experiment_id, plan.config, plan.seed, job

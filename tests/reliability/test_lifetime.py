@@ -70,6 +70,14 @@ def test_killed_run_in_process_leaves_no_process(archive, tmp_path, sig):
         assert f"stopped by {signal.Signals(sig).name}" in err and "run the command again" in err
 
 
+def test_killed_synth_leaves_no_renderer(tmp_path):
+    env = fragtrack_env(tmp_path / "home")
+    args = ["synth", str(tmp_path / "archive"), "--experiments", "2", "--frames", "200"]
+    args += ["--size", "256", "--workers", "2", "--quiet"]
+    process = start_fragtrack(args, env, tmp_path / "synth")
+    _kill_and_check(process, signal.SIGKILL, (POOL,))
+
+
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_killed_prefect_run_leaves_no_server_and_no_pool(archive, tmp_path, sig):
     env = fragtrack_env(tmp_path / "home")  # no PREFECT_API_URL: its own temporary server
