@@ -59,9 +59,12 @@ ARCHIVES = (
         {"size_px": 256, "frames": 100, "fps": 2500.0, "speed_range_m_s": (0.5, 2.0)},
     ),
     (
-        "256 px, 100 frames, 2500 fps, 600 mm",
+        # the field doubles with the distance (one camera cannot place the sphere targets
+        # apart in a 100 mm field through the longer lens), the pixel scale is kept
+        "512 px, 100 frames, 2500 fps, 600 mm, 200 mm field",
         {
-            "size_px": 256,
+            "size_px": 512,
+            "field_of_view_mm": 200.0,
             "frames": 100,
             "fps": 2500.0,
             "speed_range_m_s": (0.5, 2.0),
