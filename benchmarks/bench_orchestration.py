@@ -32,8 +32,8 @@ other (in-process, before and after; their mean divided by two is what two worke
   (each starts a Python process of its own, as a worker does), all submitted at once.
 
 Usage: ``.venv/bin/python -m benchmarks.bench_orchestration [--experiments 26] [--archive DIR]
-[--mode server|ephemeral|dask|process-pool]`` (``--archive`` keeps the synthesized archive in
-DIR and reuses it on the next call).
+[--mode server|ephemeral|dask|process-pool|two-workers]`` (``--archive`` keeps the synthesized
+archive in DIR and reuses it on the next call).
 """
 
 from __future__ import annotations
@@ -110,11 +110,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-concurrent", type=int, default=4)
     parser.add_argument("--archive", type=Path, help="keep (and reuse) the archive here")
     parser.add_argument(
-        "--mode", choices=("server", "ephemeral", "dask", "process-pool"), default="server"
+        "--mode",
+        choices=("server", "ephemeral", "dask", "process-pool", "two-workers"),
+        default="server",
+        help="two-workers: dask, then process-pool, between the same two sequential runs",
     )
     args = parser.parse_args(argv)
     load = os.getloadavg()
-    if args.mode in ("dask", "process-pool"):
+    if args.mode in ("dask", "process-pool", "two-workers"):
         return _two_workers(args, load)
     home = tempfile.mkdtemp(prefix="fragtrack-bench-prefect-")
     os.environ["PREFECT_HOME"] = home
@@ -383,20 +386,23 @@ def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> 
                 return time.perf_counter() - start
 
             before = one_after_the_other("store-sequential-1")
-            store_url = str(root / "store-two-workers")
-            with prefect_test_harness(server_startup_timeout=120):
-                start = time.perf_counter()
-                if args.mode == "dask":
-                    result = _on_dask(archive, store_url, args.max_concurrent)
-                    wall = time.perf_counter() - start
-                else:
-                    result = _on_process_pool(archive, store_url, root)
-                    wall = result["wall_s"]
+            modes = ("dask", "process-pool") if args.mode == "two-workers" else (args.mode,)
+            walls = {}
+            for mode in modes:
+                store_url = str(root / f"store-{mode}")
+                with prefect_test_harness(server_startup_timeout=120):
+                    start = time.perf_counter()
+                    if mode == "dask":
+                        result = _on_dask(archive, store_url, args.max_concurrent)
+                        walls[mode] = time.perf_counter() - start
+                    else:
+                        result = _on_process_pool(archive, store_url, root)
+                        walls[mode] = result["wall_s"]
+                assert result["completed"] == args.experiments, result
             after = one_after_the_other("store-sequential-2")
     finally:
         shutil.rmtree(home, ignore_errors=True)
     n = args.experiments
-    assert result["completed"] == n, result
     sequential = (before + after) / 2
     print(
         f"experiments: {n} ({args.fragments} fragments, {args.frames} frames of "
@@ -406,12 +412,12 @@ def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> 
         f"one after the other (in-process): {sequential:7.2f} s (before {before:.2f} s, after "
         f"{after:.2f} s); divided by two: {sequential / 2:.2f} s"
     )
-    where = (
-        f"two-worker Dask cluster, max_concurrent {args.max_concurrent}"
-        if args.mode == "dask"
-        else "process work pool, two workers (limit 1 each), one flow run per experiment"
-    )
-    print(f"{where}: {wall:7.2f} s, {wall / (sequential / 2):.2f}× the sequential time / 2")
+    where = {
+        "dask": f"two-worker Dask cluster, max_concurrent {args.max_concurrent}",
+        "process-pool": "process work pool, two workers (limit 1 each), one flow run each",
+    }
+    for mode, wall in walls.items():
+        print(f"{where[mode]}: {wall:7.2f} s, {wall / (sequential / 2):.2f}× the sequential / 2")
     print(f"load average at the start: {load[0]:.1f}, at the end: {os.getloadavg()[0]:.1f}")
     return 0
 
