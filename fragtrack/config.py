@@ -141,6 +141,10 @@ class MaskRCNNConfig(Checked):
     gate_smooth_fraction: float = 0.9
     """Method ``auto``: a component whose interior is at least this much smooth (no texture of
     its own) goes to the network (shadow or dust)."""
+    drop_untextured: bool = False
+    """Drop an instance of the network whose interior is ``gate_smooth_fraction`` smooth (no
+    texture of its own: a shadow or dust, but also a fragment seen through dust); off by
+    default, as it loses as many fragments in dust as it removes shadows."""
     smooth_energy: float = 3.0
     """Local pixel-to-pixel variation of frame / background, in units of what the sensor noise
     gives, below which a pixel has no texture of its own."""

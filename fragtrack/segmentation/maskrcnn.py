@@ -53,6 +53,7 @@ from fragtrack.segmentation.background import (
     foreground_mask,
     measure_component,
 )
+from fragtrack.segmentation.evidence import component_evidence
 
 ComponentFilter = Callable[
     [np.ndarray, BackgroundModel, np.ndarray, tuple[int, int, int, int]], bool
@@ -550,6 +551,8 @@ def decide_component(
             )
     masks = [inst.probability >= config.mask_threshold for inst in instances]
     if len(instances) == 1 and _iou(masks[0], inside) >= config.keep_iou:
+        if _untextured(frame, model, inside, box, config):
+            return []
         return measure_component(
             frame, model, components, label, _xywh(inside, u0, v0), segmentation
         )
@@ -564,12 +567,29 @@ def decide_component(
         # the fragment's soft outer edge: component pixels below the mask threshold that the
         # network still gives to this instance (a shadow's pixels it gives to none)
         edge = inside & ~fragment & (inst.probability >= config.edge_probability)
+        if _untextured(frame, model, own, box, config):
+            continue
         row = _instance_row(frame, model, components, label, box, own, edge, segmentation)
         if row is not None:
             row["method"] = METHOD
             row["score"] = inst.score
             rows.append(row)
     return rows
+
+
+def _untextured(
+    frame: np.ndarray,
+    model: BackgroundModel,
+    pixels: np.ndarray,
+    box: tuple[int, int, int, int],
+    config: MaskRCNNConfig,
+) -> bool:
+    """With ``drop_untextured``, whether ``pixels`` (of the crop ``box``) have an interior with
+    no texture of its own: a shadow or dust that the network took for a fragment."""
+    if not config.drop_untextured or not pixels.any():
+        return False
+    evidence = component_evidence(frame, model, pixels, box, config.smooth_energy)
+    return evidence.interior_px > 0 and evidence.smooth_fraction >= config.gate_smooth_fraction
 
 
 def _xywh(inside: np.ndarray, u0: int, v0: int) -> tuple[int, int, int, int]:

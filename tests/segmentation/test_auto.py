@@ -111,3 +111,24 @@ def test_auto_lets_the_network_decide_the_shadow_only(network):
     assert disc in found
     # whatever the untrained network says of the shadow, the disc's detection is untouched
     assert all(r == disc or r["u_px"] > 120 for r in found)
+
+
+@pytest.mark.parametrize("drop", [False, True])
+def test_drop_untextured_drops_an_instance_on_a_shadow_and_keeps_one_on_a_fragment(drop):
+    from dataclasses import replace
+
+    from fragtrack.segmentation.maskrcnn import Instance, crop_boxes, decide_component
+
+    rng = np.random.default_rng(4)
+    frame, model = _frame(rng, fragments=[(60, 70, 26)], shadows=[(190, 75, 30, 20)])
+    config = replace(CFG, drop_untextured=drop)
+    mask = foreground_mask(frame, model, SEG)
+    _, labels = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
+    kept = {}
+    for label, (u0, v0, u1, v1) in crop_boxes(mask, labels, CFG.crop_pad_px, SEG.min_pixels):
+        inside = labels[v0:v1, u0:u1] == label
+        # the network takes each whole component for one fragment (a shadow too)
+        found = [Instance(0.9, inside.astype(np.float32))]
+        rows = decide_component(frame, model, labels, label, (u0, v0, u1, v1), found, SEG, config)
+        kept["shadow" if u0 > 120 else "fragment"] = len(rows)
+    assert kept == {"fragment": 1, "shadow": 0 if drop else 1}
