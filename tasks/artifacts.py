@@ -8,6 +8,7 @@ run adds a version under the same key, which the UI's Artifacts page lists.
 from __future__ import annotations
 
 import base64
+import logging
 import math
 import re
 import time
@@ -31,6 +32,8 @@ from fragtrack.io.store import ArtifactStore
 from fragtrack.report.thumbnails import key_plots
 from fragtrack.schema import FRAGMENTS
 from fragtrack.steps.experiment import ExperimentResult
+
+_LOG = logging.getLogger(__name__)
 
 UNITS = {
     "mm3": "mm³",
@@ -261,9 +264,14 @@ def publish_experiment(store: ArtifactStore, result: ExperimentResult) -> dict[s
                 f"HTML report of {result.experiment_id} (opens offline from the store)",
             )
         if len(fragments):
-            published["plots"] = publish_markdown(
-                artifact_key("plots", result.experiment_id),
-                plots_markdown(f"Key plots of {result.experiment_id}", key_plots(fragments)),
-                f"cumulative mass and launch speed against mass of {result.experiment_id}",
-            )
+            try:
+                plots = key_plots(fragments)
+            except Exception as error:  # a plot that cannot be drawn fails no experiment
+                _LOG.warning("key plots of %s not drawn: %s", result.experiment_id, error)
+            else:
+                published["plots"] = publish_markdown(
+                    artifact_key("plots", result.experiment_id),
+                    plots_markdown(f"Key plots of {result.experiment_id}", plots),
+                    f"cumulative mass and launch speed against mass of {result.experiment_id}",
+                )
     return published

@@ -4,6 +4,7 @@ but run no JavaScript: the dashboard's artifacts."""
 from __future__ import annotations
 
 import io
+import threading
 
 import numpy as np
 import pandas as pd
@@ -15,6 +16,9 @@ from fragtrack.report.style import colour
 DPI = 80
 SIZE_IN = (5.0, 3.4)
 M_PER_MM = 1e-3
+_MATPLOTLIB = threading.Lock()
+"""Matplotlib is not thread-safe (its mathtext parser is shared): experiments that publish at
+once in one process's threads draw one at a time."""
 
 
 def _png(figure: Figure) -> bytes:
@@ -67,7 +71,8 @@ def speed_mass_png(fragments: pd.DataFrame) -> bytes:
 
 def key_plots(fragments: pd.DataFrame) -> dict[str, bytes]:
     """The key plots of an experiment by name, as PNG bytes."""
-    return {
-        "cumulative mass": cumulative_mass_png(fragments),
-        "launch speed against mass": speed_mass_png(fragments),
-    }
+    with _MATPLOTLIB:
+        return {
+            "cumulative mass": cumulative_mass_png(fragments),
+            "launch speed against mass": speed_mass_png(fragments),
+        }

@@ -72,3 +72,25 @@ def test_report_paths_are_relative_within_the_store():
     assert relative("_archive/a/report.html", "exp-1/report.html") == "../../exp-1/report.html"
     assert archive_report_key("/data/shots 2026/") == "_archive/shots_2026/report.html"
     assert archive_report_key(None) == "_archive/rerun/report.html"
+
+
+def test_key_plots_can_be_drawn_from_many_threads_at_once():
+    # experiments of one archive publish in threads of one process; matplotlib is not
+    # thread-safe (a log axis's mathtext tick labels failed to parse)
+    from concurrent.futures import ThreadPoolExecutor
+
+    from fragtrack.report.thumbnails import key_plots
+
+    rng = np.random.default_rng(0)
+    fragments = pd.DataFrame(
+        {
+            "track_id": np.arange(1, 9),
+            "mass_g": rng.uniform(0.5, 40.0, 8),
+            "mass_sigma_g": rng.uniform(0.01, 0.5, 8),
+            "speed_launch_mm_s": rng.uniform(500.0, 5000.0, 8),
+            "speed_launch_sigma_mm_s": rng.uniform(1.0, 20.0, 8),
+        }
+    )
+    with ThreadPoolExecutor(8) as pool:
+        plots = list(pool.map(lambda _: key_plots(fragments), range(32)))
+    assert all(p.startswith(b"\x89PNG") for figure in plots for p in figure.values())
