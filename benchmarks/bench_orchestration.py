@@ -120,12 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.mode in ("dask", "process-pool", "two-workers"):
         return _two_workers(args, load)
     home = tempfile.mkdtemp(prefix="fragtrack-bench-prefect-")
-    os.environ["PREFECT_HOME"] = home
-    os.environ.pop("PREFECT_API_URL", None)
-    os.environ.setdefault("PREFECT_SERVER_ANALYTICS_ENABLED", "false")
-    os.environ.setdefault("DO_NOT_TRACK", "1")
-    os.environ.setdefault("PREFECT_LOGGING_LEVEL", "WARNING")
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy is imported
+    _prefect_env(home)
 
     from prefect.server.api.server import SubprocessASGIServer
     from prefect.testing.utilities import prefect_test_harness
