@@ -33,7 +33,17 @@ from fragtrack.report.thumbnails import key_plots
 from fragtrack.schema import FRAGMENTS
 from fragtrack.steps.experiment import ExperimentResult
 
-_LOG = logging.getLogger(__name__)
+
+def _run_logger() -> logging.Logger | logging.LoggerAdapter:
+    """The flow run's logger (its lines show in the Prefect UI), or this module's outside a run."""
+    from prefect.exceptions import MissingContextError
+    from prefect.logging import get_run_logger
+
+    try:
+        return get_run_logger()
+    except MissingContextError:
+        return logging.getLogger(__name__)
+
 
 UNITS = {
     "mm3": "mm³",
@@ -267,7 +277,7 @@ def publish_experiment(store: ArtifactStore, result: ExperimentResult) -> dict[s
             try:
                 plots = key_plots(fragments)
             except Exception as error:  # a plot that cannot be drawn fails no experiment
-                _LOG.warning("key plots of %s not drawn: %s", result.experiment_id, error)
+                _run_logger().warning("key plots of %s not drawn: %s", result.experiment_id, error)
             else:
                 published["plots"] = publish_markdown(
                     artifact_key("plots", result.experiment_id),
