@@ -310,6 +310,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--crops-cache", type=Path, help="keep the training crops in this file")
     parser.add_argument("--max-crop-px", type=int, default=MaskRCNNTrainConfig().max_crop_px)
+    parser.add_argument(
+        "--random-window-fraction",
+        type=float,
+        default=MaskRCNNTrainConfig().random_window_fraction,
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     config = replace(MaskRCNNConfig(), score=args.score)
@@ -333,6 +338,7 @@ def main(argv: list[str] | None = None) -> int:
             iterations=args.iterations,
             learning_rate=args.learning_rate,
             max_crop_px=args.max_crop_px,
+            random_window_fraction=args.random_window_fraction,
         )
         if args.init:
             earlier = read_weights(args.init)
@@ -356,6 +362,7 @@ def main(argv: list[str] | None = None) -> int:
             "crops": len(crops),
             "iterations": args.iterations,
             "max_crop_px": args.max_crop_px,
+            "random_window_fraction": args.random_window_fraction,
             "learning_rate": args.learning_rate,
             "command": "python -m benchmarks.bench_maskrcnn " + " ".join(sys.argv[1:]),
             "training_s": round(time.time() - start),

@@ -170,6 +170,7 @@ class MaskRCNNTrainConfig(Checked):
         "fpn_channels": (8, None),
         "frames_per_camera": (1, None),
         "max_crop_px": (32, None),
+        "random_window_fraction": (0, 1),
         "threads": (1, None),
     }
 
@@ -184,6 +185,10 @@ class MaskRCNNTrainConfig(Checked):
     max_crop_px: int = 256
     """Crops larger than this are cut to a window of this size around one of their fragments
     for each iteration (the network is convolutional: it sees whole crops at inference)."""
+    random_window_fraction: float = 0.3
+    """Share of those windows placed anywhere in the crop rather than around a fragment, so
+    that the network also sees the parts of large crops that hold no fragment (the far end of
+    a long shadow, a dust veil) as it will at inference."""
     threads: int = 2
     device: Literal["auto", "cpu", "cuda"] = "auto"
 

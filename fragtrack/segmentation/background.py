@@ -24,6 +24,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from fragtrack.compiled import compiled
 from fragtrack.config import SegmentationConfig
 from fragtrack.errors import InputError
 from fragtrack.schema import DETECTIONS, from_records
@@ -206,6 +207,23 @@ def _filled(inside: np.ndarray) -> np.ndarray:
     return inside | hole[labels]
 
 
+@compiled
+def _cored(labels: np.ndarray, cores: np.ndarray, n: int, min_pixels: int) -> np.ndarray:
+    """(n,) bool: the labels (not 0) with at least ``min_pixels`` pixels, one of them a core."""
+    area = np.zeros(n, np.int64)
+    cored = np.zeros(n, np.bool_)
+    for row in range(labels.shape[0]):
+        for col in range(labels.shape[1]):
+            label = labels[row, col]
+            area[label] += 1
+            if cores[row, col]:
+                cored[label] = True
+    for label in range(n):
+        cored[label] = cored[label] and area[label] >= min_pixels
+    cored[0] = False
+    return cored
+
+
 def _pieces(
     coverage: np.ndarray, region: np.ndarray, inside: np.ndarray, config: SegmentationConfig
 ) -> list[np.ndarray]:
@@ -243,11 +261,9 @@ def _pieces(
     # pixels there are fewer than two cored pieces (the common case, decided cheaply).
     if cv2.connectedComponents(cores, connectivity=8)[0] < 3:
         return [region]
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(half_u8, connectivity=8)
-    cored = np.zeros(n, dtype=bool)
-    cored[labels[cores.view(bool)]] = True
-    cored &= stats[:, cv2.CC_STAT_AREA] >= config.min_pixels
-    cored[0] = False
+    # (the statistics pass of connectedComponentsWithStats costs 4× the labelling here)
+    n, labels = cv2.connectedComponents(half_u8, connectivity=8, ltype=cv2.CV_32S)
+    cored = _cored(labels, cores, n, config.min_pixels)
     if np.count_nonzero(cored) < 2:
         return [region]
     if config.touching_band_px > 0:
@@ -417,7 +433,7 @@ def _measure(
                 "bbox_v0": int(box[1]),
                 "bbox_u1": int(box[2]),
                 "bbox_v1": int(box[3]),
-                "mean_intensity": float(frame_roi[pixels].mean()),
+                "mean_intensity": cv2.mean(frame_roi, pixels.view(np.uint8))[0],
                 "contrast": contrast,
                 "touches_border": bool(
                     box[0] == 0 or box[1] == 0 or box[2] == width - 1 or box[3] == height - 1

@@ -90,10 +90,17 @@ def outer_contour(soft: np.ndarray, level: float = 0.5) -> np.ndarray | None:
     # An outer boundary is longer than the holes it encloses; other islands of the map are
     # a few noise pixels. Compare areas only among the longest few.
     contours.sort(key=len, reverse=True)
-    best = max(contours[:3], key=lambda c: polygon_area(c[:-1]))
-    if polygon_area(best[:-1]) <= 0.0:
+    areas = [_closed_area(c) for c in contours[:3]]
+    best = contours[int(np.argmax(areas))]
+    if max(areas) <= 0.0:
         return None
     return best[:-1, ::-1] - 1.0
+
+
+def _closed_area(closed: np.ndarray) -> float:
+    """:func:`polygon_area` of a polygon given with its first vertex repeated at the end."""
+    a, b = closed[:-1], closed[1:]
+    return float(abs(np.dot(a[:, 0], b[:, 1]) - np.dot(a[:, 1], b[:, 0])) / 2.0)
 
 
 def contour_from_flat(flat: object) -> np.ndarray:

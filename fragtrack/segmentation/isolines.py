@@ -13,13 +13,20 @@ first segment in raster order and closes it with its last, so the iso-line start
 last segment (in raster order) ends; iso-lines come in the raster order of their first segment.
 A map with a value at (or within rounding of) the level, where vertices of different edges can
 coincide, or with an open iso-line, is left to skimage itself.
+
+The common case (no value near the level, every iso-line closed) is traced by a compiled loop
+(:func:`_trace`, numba) over the crossed cells; the array version handles values at the level.
 """
 
 from __future__ import annotations
 
+import itertools
+
 import cv2
 import numpy as np
 from skimage import measure
+
+from fragtrack.compiled import compiled
 
 # Cell corners: ul (bit 1), ur (bit 2), ll (bit 4), lr (bit 8) above the level. The edges of a
 # cell: 0 top, 1 bottom, 2 left, 3 right. Segments run with the lower values on their left; in
@@ -52,6 +59,7 @@ _SECOND[9] = (1, 3)
 # A crossing this close to a grid point (as a fraction of its edge) could meet, or round onto,
 # the crossing of another edge; skimage would then join by coordinates, not by edges.
 _TOLERANCE = 1e-9
+_HASH = 0x9E3779B1  # an odd multiplier that spreads consecutive keys over the table
 
 
 def _crossings(
@@ -108,6 +116,109 @@ def _cycles(successor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return low, distance
 
 
+@compiled
+def _crossing(image, row, col, edge, level, width, height):  # type: ignore[no-untyped-def]
+    """Key of edge ``edge`` of cell ``(row, col)`` and its crossing ``(r, c)``; key −1 when
+    the crossing is within ``_TOLERANCE`` of a grid point (left to the array version)."""
+    horizontal = edge <= 1
+    if edge == 1:
+        row += 1
+    if edge == 3:
+        col += 1
+    start = np.float64(image[row, col])
+    end = np.float64(image[row, col + 1]) if horizontal else np.float64(image[row + 1, col])
+    fraction = (level - start) / (end - start)
+    if not (_TOLERANCE < fraction < 1.0 - _TOLERANCE):
+        return -1, 0.0, 0.0
+    if horizontal:
+        return row * width + col, np.float64(row), col + fraction
+    return (row + height) * width + col, row + fraction, np.float64(col)
+
+
+@compiled
+def _trace(image, level, cells, first, second):  # type: ignore[no-untyped-def]
+    """Iso-lines through the crossed cells ``cells`` (flat indices, raster order) of a map.
+
+    Returns the vertices of all iso-lines one after the other (each closed by repeating its
+    first), the offset of each iso-line's first vertex (and the total), and False where the
+    array version must decide (a crossing at the level, a NaN, an open iso-line).
+    """
+    height, width = image.shape
+    n_cells = len(cells)
+    start_key = np.empty(2 * n_cells, np.int64)
+    end_key = np.empty(2 * n_cells, np.int64)
+    points = np.empty((2 * n_cells, 2), np.float64)
+    n = 0
+    for index in range(n_cells):
+        row, col = cells[index] // width, cells[index] % width
+        ul, ur = image[row, col], image[row, col + 1]
+        ll, lr = image[row + 1, col], image[row + 1, col + 1]
+        if np.isnan(ul) or np.isnan(ur) or np.isnan(ll) or np.isnan(lr):
+            return points[:0], np.zeros(1, np.int64), False
+        case = (ul > level) + 2 * (ur > level) + 4 * (ll > level) + 8 * (lr > level)
+        for table in (first, second):
+            if table[case, 0] < 0:
+                continue
+            key0, r0, c0 = _crossing(image, row, col, table[case, 0], level, width, height)
+            key1, _, _ = _crossing(image, row, col, table[case, 1], level, width, height)
+            if key0 < 0 or key1 < 0:
+                return points[:0], np.zeros(1, np.int64), False
+            start_key[n], end_key[n] = key0, key1
+            points[n, 0], points[n, 1] = r0, c0
+            n += 1
+    # The segment that starts at each edge: an open-addressing table of the start keys.
+    size = 1
+    while size < 4 * n:
+        size *= 2
+    table_key = np.full(size, -1, np.int64)
+    table_segment = np.empty(size, np.int64)
+    for k in range(n):
+        slot = (start_key[k] * _HASH) & (size - 1)
+        while table_key[slot] >= 0:
+            if table_key[slot] == start_key[k]:
+                return points[:0], np.zeros(1, np.int64), False
+            slot = (slot + 1) & (size - 1)
+        table_key[slot], table_segment[slot] = start_key[k], k
+    successor = np.empty(n, np.int64)
+    for k in range(n):
+        slot = (end_key[k] * _HASH) & (size - 1)
+        while table_key[slot] >= 0 and table_key[slot] != end_key[k]:
+            slot = (slot + 1) & (size - 1)
+        if table_key[slot] < 0:
+            return points[:0], np.zeros(1, np.int64), False
+        successor[k] = table_segment[slot]
+    # Cycles in the raster order of their first segment; each from the segment after its
+    # last (in raster order) round to that last one, closed by its first vertex again.
+    seen = np.zeros(n, np.bool_)
+    out = np.empty((2 * n, 2), np.float64)
+    offsets = np.empty(n + 1, np.int64)
+    n_lines, n_out = 0, 0
+    for k in range(n):
+        if seen[k]:
+            continue
+        last, j = k, k
+        while True:
+            seen[j] = True
+            last = max(last, j)
+            j = successor[j]
+            if j == k:
+                break
+        offsets[n_lines] = n_out
+        n_lines += 1
+        j = successor[last]
+        begin = n_out
+        while True:
+            out[n_out] = points[j]
+            n_out += 1
+            if j == last:
+                break
+            j = successor[j]
+        out[n_out] = out[begin]
+        n_out += 1
+    offsets[n_lines] = n_out
+    return out[:n_out], offsets[: n_lines + 1], True
+
+
 def find_closed_contours(image: np.ndarray, level: float) -> list[np.ndarray]:
     """The iso-lines of ``image`` at ``level``, as :func:`skimage.measure.find_contours`.
 
@@ -139,6 +250,9 @@ def find_closed_contours(image: np.ndarray, level: float) -> list[np.ndarray]:
     rows, cols = rows[valid], cols[valid]
     if len(rows) == 0:
         return []
+    traced, offsets, done = _trace(image, level, rows * image.shape[1] + cols, _FIRST, _SECOND)
+    if done:
+        return [traced[a:b] for a, b in itertools.pairwise(offsets)]
     corners = (
         image[rows, cols],
         image[rows, cols + 1],

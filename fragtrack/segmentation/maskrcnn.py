@@ -265,14 +265,19 @@ def training_crops(
 
 
 def _window(
-    image: torch.Tensor, masks: torch.Tensor, size: int, rng: np.random.Generator
+    image: torch.Tensor,
+    masks: torch.Tensor,
+    size: int,
+    rng: np.random.Generator,
+    random_fraction: float = 0.0,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """A ``size`` × ``size`` window of a larger crop (centred near one of its fragments when
-    it has any), with the fragments that keep at least ``_MIN_INSTANCE_PX`` pixels in it."""
+    """A ``size`` × ``size`` window of a larger crop, with the fragments that keep at least
+    ``_MIN_INSTANCE_PX`` pixels in it: centred near one of its fragments when it has any,
+    except for a share ``random_fraction`` of the draws, centred anywhere."""
     _, h, w = image.shape
     if h <= size and w <= size:
         return image, masks
-    if len(masks):
+    if len(masks) and rng.random() >= random_fraction:
         rows, cols = torch.nonzero(masks[int(rng.integers(len(masks)))], as_tuple=True)
         k = int(rng.integers(len(rows)))
         centre_v, centre_u = int(rows[k]), int(cols[k])
@@ -287,14 +292,17 @@ def _window(
 
 
 def _augment(
-    crop: TrainingCrop, rng: np.random.Generator, max_crop_px: int | None = None
+    crop: TrainingCrop,
+    rng: np.random.Generator,
+    max_crop_px: int | None = None,
+    random_window_fraction: float = 0.0,
 ) -> tuple[torch.Tensor, dict]:
     """The paper's augmentations: flips, rotations (by multiples of 90° so that the pixel grid
     stays exact), brightness, contrast and sharpness; crops larger than ``max_crop_px`` are
-    cut to a window of that size."""
+    cut to a window of that size (:func:`_window`)."""
     image, masks = crop.image, crop.masks
     if max_crop_px is not None:
-        image, masks = _window(image, masks, max_crop_px, rng)
+        image, masks = _window(image, masks, max_crop_px, rng, random_window_fraction)
     turns = int(rng.integers(4))
     if turns:
         image, masks = torch.rot90(image, turns, (1, 2)), torch.rot90(masks, turns, (1, 2))
@@ -380,7 +388,10 @@ def train(
     losses = []
     for step in range(config.iterations):
         batch = [crops[int(i)] for i in rng.integers(len(crops), size=config.batch_size)]
-        images, targets = zip(*(_augment(c, rng, config.max_crop_px) for c in batch), strict=True)
+        images, targets = zip(
+            *(_augment(c, rng, config.max_crop_px, config.random_window_fraction) for c in batch),
+            strict=True,
+        )
         loss_parts = model(
             [image.to(device) for image in images],
             [{key: value.to(device) for key, value in t.items()} for t in targets],

@@ -18,6 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+import cv2
 import numpy as np
 import pandas as pd
 
@@ -349,6 +350,14 @@ _POOL: ProcessPoolExecutor | None = None
 _POOL_LOCK = threading.Lock()
 
 
+def _start_worker(parent_pid: int) -> None:
+    """Set up a segmentation process: it ends with the run (a killed run leaves no worker
+    behind), and OpenCV works in its thread alone (the pool has a process per core, so
+    OpenCV's own threads would only wait on the other processes' cores)."""
+    cv2.setNumThreads(1)
+    end_with_parent(parent_pid)
+
+
 def _pool(processes: int) -> ProcessPoolExecutor:
     """The process pool of this process's runs (made on first use; its size then stays)."""
     global _POOL
@@ -360,7 +369,7 @@ def _pool(processes: int) -> ProcessPoolExecutor:
             _POOL = ProcessPoolExecutor(
                 max_workers=processes,
                 mp_context=context,
-                initializer=end_with_parent,  # a killed run leaves no worker behind
+                initializer=_start_worker,
                 initargs=(os.getpid(),),
             )
         return _POOL

@@ -21,7 +21,7 @@ from fragtrack.segmentation.background import (
     measure_component,
     segment_frame,
 )
-from fragtrack.segmentation.isolines import find_closed_contours
+from fragtrack.segmentation.isolines import _FIRST, _SECOND, _trace, find_closed_contours
 from tests.segmentation.drawing import ellipse_coverage, render
 
 SHAPE = (256, 384)
@@ -90,6 +90,27 @@ def test_iso_lines_are_skimage_s_vertex_for_vertex(levels):
         for mine, theirs in zip(found, expected, strict=True):
             assert mine.dtype == np.float64
             np.testing.assert_array_equal(mine, theirs)
+
+
+def test_the_compiled_tracer_answers_generic_maps_and_leaves_level_values_to_the_arrays():
+    for soft in _maps(11, 60, None):
+        soft = soft.astype(np.float64)
+        above = (soft > 0.5).view(np.uint8)
+        mixed = cv2.morphologyEx(
+            above, cv2.MORPH_GRADIENT, np.ones((2, 2), np.uint8), anchor=(0, 0)
+        )
+        rows, cols = np.nonzero(mixed[:-1, :-1])
+        if len(rows) == 0:
+            continue
+        traced, offsets, done = _trace(soft, 0.5, rows * soft.shape[1] + cols, _FIRST, _SECOND)
+        assert done
+        expected = measure.find_contours(soft, 0.5)
+        assert len(offsets) == len(expected) + 1
+        for a, b, theirs in zip(offsets[:-1], offsets[1:], expected, strict=True):
+            np.testing.assert_array_equal(traced[a:b], theirs)
+    on_level = np.pad(np.array([[0.5, 1.0], [1.0, 1.0]]), 1)
+    cells = np.array([row * 4 + col for row in range(3) for col in range(3)])  # all of them
+    assert not _trace(on_level, 0.5, cells, _FIRST, _SECOND)[2]
 
 
 def test_iso_lines_of_a_map_with_nan_or_no_crossing():
