@@ -301,6 +301,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--train-seed", type=int, default=_TRAIN_SEED)
     parser.add_argument("--score", type=float, default=MaskRCNNConfig().score)
     parser.add_argument("--scenarios", default=",".join(_SCENARIOS))
+    parser.add_argument(
+        "--methods",
+        default="background,maskrcnn,auto",
+        help="of background, maskrcnn, auto, sheets (background subtraction without shadows "
+        "and dust veils: segmentation.remove_sheets), auto+sheets",
+    )
     parser.add_argument("--train-scenarios", default=",".join(_TRAIN_SCENARIOS))
     parser.add_argument(
         "--test-rig",
@@ -373,6 +379,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     network = network_from_weights(read_weights(args.weights))
     segmentation = SegmentationConfig()
+    without_sheets = replace(segmentation, remove_sheets=True)
     methods: dict[str, Segmenter] = {
         "background": lambda image, model: segment_frame(image, model, segmentation),
         "maskrcnn": lambda image, model: segment_frame_maskrcnn(
@@ -381,7 +388,12 @@ def main(argv: list[str] | None = None) -> int:
         "auto": lambda image, model: segment_frame_auto(
             image, model, network, segmentation, config
         ),
+        "sheets": lambda image, model: segment_frame(image, model, without_sheets),
+        "auto+sheets": lambda image, model: segment_frame_auto(
+            image, model, network, without_sheets, config
+        ),
     }
+    methods = {name: methods[name] for name in args.methods.split(",")}
     start = time.time()
     scenarios = tuple(args.scenarios.split(","))
     test_config = unseen_config if args.test_rig == "unseen" else None

@@ -2,9 +2,10 @@
 
 For each scenario a synthetic archive is made (one experiment, 5 fragments, 500 frames, 1024²
 by default; a seed outside the Mask R-CNN's training seeds), then ``fragtrack run
---in-process`` runs it once per method (``background``, ``auto``, ``maskrcnn``) into a store of
-its own, and ``fragtrack evaluate`` scores it: detection precision and recall, MOTA, IDF1,
-velocity, gravity and jitter, the mask AP of the stored detections, and the run's time.
+--in-process`` runs it once per method (``background``, ``auto``, ``maskrcnn``; with
+``+sheets``, ``segmentation.remove_sheets`` on: ``background+sheets``) into a store of its
+own, and ``fragtrack evaluate`` scores it: detection precision and recall, MOTA, IDF1, velocity,
+gravity and jitter, the mask AP of the stored detections, and the run's time.
 
 Run: ``.venv/bin/python -m benchmarks.bench_segmentation_chain --out DIR
 [--scenarios clean,shadow,dust,overlap] [--methods background,auto] [--seed 0]
@@ -57,10 +58,12 @@ def _flat(block: dict, prefix: str = "") -> dict[str, object]:
 def run_method(archive: Path, store_dir: Path, method: str, weights: str) -> dict[str, object]:
     """Run and evaluate one archive with one segmentation method; the flat figures."""
     base = PipelineConfig()
+    name, _, extra = method.partition("+")
     segmentation = dataclasses.replace(
         base.segmentation,
-        method=method,
+        method=name,
         maskrcnn=dataclasses.replace(base.segmentation.maskrcnn, weights=weights),
+        remove_sheets=extra == "sheets",
     )
     settings = dataclasses.replace(base, segmentation=segmentation)
     store = ArtifactStore(str(store_dir))

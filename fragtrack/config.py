@@ -206,6 +206,8 @@ class SegmentationConfig(Checked):
         "min_pixels": (1, None),
         "contour_level": (0.01, 0.99),
         "touching_band_px": (0, None),
+        "sheet_energy": (0, None),
+        "sheet_radius_px": (1, None),
     }
 
     method: Literal["background", "maskrcnn", "auto"] = "background"
@@ -235,6 +237,16 @@ class SegmentationConfig(Checked):
     band of fainter pixels at most ``2 × touching_band_px`` px wide (two blurred edges, ≤ 1 px
     each, and a gap of ~2 px between touching fragments); a wider faint region is a fragment's
     own low-contrast face and keeps its pieces one detection (0: any faint band splits)."""
+    remove_sheets: bool = False
+    """Take cast shadows and dust veils out of every component: its smooth sheets, whose
+    frame / background ratio varies no more than the sensor noise, are no fragment
+    (:mod:`fragtrack.segmentation.sheets`)."""
+    sheet_energy: float = 3.0
+    """Texture energy (in units of what the sensor noise alone gives) below which a pixel has
+    no texture of its own."""
+    sheet_radius_px: int = 3
+    """Smooth pixels are a sheet where a disk of this radius fits in them (a fragment's smooth
+    specks are smaller)."""
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from fragtrack.config import SegmentationConfig
 from fragtrack.errors import InputError
 from fragtrack.schema import DETECTIONS, from_records
 from fragtrack.segmentation.contours import outer_contour
+from fragtrack.segmentation.sheets import textured_part
 
 METHOD = "background"
 _MAD_TO_SIGMA = 1.4826
@@ -468,8 +469,41 @@ def segment_frame(
     found.sort(key=lambda item: item[0])
     rows = []
     for _, box, inside, free, corner in found:
+        if config.remove_sheets:
+            inside, box = _without_sheets(frame, model, inside, corner, box, config)
+            if box is None:
+                continue
         rows.extend(_measure(frame, model, inside, free, corner, box, config, split=True))
     return rows
+
+
+def _without_sheets(
+    frame: np.ndarray,
+    model: BackgroundModel,
+    inside: np.ndarray,
+    corner: tuple[int, int],
+    box: tuple[int, int, int, int],
+    config: SegmentationConfig,
+) -> tuple[np.ndarray, tuple[int, int, int, int] | None]:
+    """A component's pixels (on its padded box, top-left ``corner``) and box ``(x, y, w, h)``
+    without its shadows and dust veils (:mod:`.sheets`); box None when nothing is left."""
+    rx0, ry0 = corner
+    ry1, rx1 = ry0 + inside.shape[0], rx0 + inside.shape[1]
+    kept = textured_part(
+        frame[ry0:ry1, rx0:rx1],
+        model.background[ry0:ry1, rx0:rx1],
+        model.noise_sigma_dn,
+        inside,
+        config,
+    )
+    if kept is inside:
+        return inside, box
+    rows = np.flatnonzero(kept.any(axis=1))
+    if len(rows) == 0:
+        return kept, None
+    cols = np.flatnonzero(kept.any(axis=0))
+    x, y = int(cols[0]) + rx0, int(rows[0]) + ry0
+    return kept, (x, y, int(cols[-1]) + rx0 - x + 1, int(rows[-1]) + ry0 - y + 1)
 
 
 def _label_order(inside: np.ndarray, top_row: int, corner: tuple[int, int]) -> tuple[int, int]:

@@ -12,11 +12,13 @@ solidity (area over convex-hull area, low where two fragments overlap in the vie
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
-from fragtrack.segmentation.background import BackgroundModel
+if TYPE_CHECKING:
+    from fragtrack.segmentation.background import BackgroundModel
 
 _BINOMIAL = np.array([1.0, 2.0, 1.0], np.float32) / 4.0
 _HIGH_PASS_GAIN = 1.0 - 2.0 * 0.25 + float(np.sum(np.outer(_BINOMIAL, _BINOMIAL) ** 2))

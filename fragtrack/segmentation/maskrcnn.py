@@ -54,6 +54,7 @@ from fragtrack.segmentation.background import (
     measure_component,
 )
 from fragtrack.segmentation.evidence import component_evidence
+from fragtrack.segmentation.sheets import textured_part
 
 ComponentFilter = Callable[
     [np.ndarray, BackgroundModel, np.ndarray, tuple[int, int, int, int]], bool
@@ -487,6 +488,8 @@ def segment_frame_maskrcnn(
     mask = foreground_mask(frame, model, segmentation)
     _, components = cv2.connectedComponents(mask, connectivity=8, ltype=cv2.CV_32S)
     boxes = crop_boxes(mask, components, config.crop_pad_px, segmentation.min_pixels)
+    if segmentation.remove_sheets:
+        boxes = _remove_sheets(frame, model, components, boxes, segmentation)
     level = background_level(model)
     asked = [
         ask is None or ask(frame, model, components[v0:v1, u0:u1] == label, (u0, v0, u1, v1))
@@ -514,6 +517,34 @@ def segment_frame_maskrcnn(
                 )
             )
     return rows
+
+
+def _remove_sheets(
+    frame: np.ndarray,
+    model: BackgroundModel,
+    components: np.ndarray,
+    boxes: list[tuple[int, tuple[int, int, int, int]]],
+    segmentation: SegmentationConfig,
+) -> list[tuple[int, tuple[int, int, int, int]]]:
+    """Take the shadows and dust veils out of the components (:mod:`.sheets`), in place:
+    their pixels get the label −1 (neither a component nor background); the boxes of the
+    components that keep pixels."""
+    kept = []
+    for label, (u0, v0, u1, v1) in boxes:
+        window = components[v0:v1, u0:u1]
+        inside = window == label
+        fragment = textured_part(
+            frame[v0:v1, u0:u1],
+            model.background[v0:v1, u0:u1],
+            model.noise_sigma_dn,
+            inside,
+            segmentation,
+        )
+        if fragment is not inside:
+            window[inside & ~fragment] = -1
+        if fragment.any():
+            kept.append((label, (u0, v0, u1, v1)))
+    return kept
 
 
 def decide_component(
