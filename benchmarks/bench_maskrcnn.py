@@ -304,8 +304,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--methods",
         default="background,maskrcnn,auto",
-        help="of background, maskrcnn, auto, sheets (background subtraction without shadows "
-        "and dust veils: segmentation.remove_sheets), auto+sheets",
+        help="of background, maskrcnn, auto, sheets (background subtraction with cast shadows "
+        "taken out: segmentation.remove_sheets), auto+sheets",
     )
     parser.add_argument("--train-scenarios", default=",".join(_TRAIN_SCENARIOS))
     parser.add_argument(

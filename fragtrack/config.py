@@ -238,8 +238,8 @@ class SegmentationConfig(Checked):
     each, and a gap of ~2 px between touching fragments); a wider faint region is a fragment's
     own low-contrast face and keeps its pieces one detection (0: any faint band splits)."""
     remove_sheets: bool = False
-    """Take cast shadows and dust veils out of every component: its smooth sheets, whose
-    frame / background ratio varies no more than the sensor noise, are no fragment
+    """Take cast shadows out of every component: a smooth sheet of one frame / background
+    ratio, varying by no more than the sensor noise, is no fragment
     (:mod:`fragtrack.segmentation.sheets`)."""
     sheet_energy: float = 3.0
     """Texture energy (in units of what the sensor noise alone gives) below which a pixel has

@@ -29,7 +29,7 @@ from fragtrack.config import SegmentationConfig
 from fragtrack.errors import InputError
 from fragtrack.schema import DETECTIONS, from_records
 from fragtrack.segmentation.contours import outer_contour
-from fragtrack.segmentation.sheets import textured_part
+from fragtrack.segmentation.sheets import Sheet, split_sheet
 
 METHOD = "background"
 _MAD_TO_SIGMA = 1.4826
@@ -353,9 +353,12 @@ def _measure(
     config: SegmentationConfig,
     *,
     split: bool,
+    sheet: Sheet | None = None,
 ) -> list[dict[str, object]]:
     """:func:`measure_component` of the component ``inside`` (bool, on the padded box whose
-    top-left pixel is ``corner``), ``free`` marking the box's pixels of no component."""
+    top-left pixel is ``corner``), ``free`` marking the box's pixels of no component;
+    ``sheet``: the shadow taken out of it (:mod:`.sheets`), against which its edge pixels'
+    coverage is measured."""
     height, width = frame.shape
     x0, y0, w, h = box
     rx0, ry0 = corner
@@ -387,6 +390,8 @@ def _measure(
     if level > 0:
         coverage = np.zeros_like(diff)
         np.divide(diff, level, out=coverage, where=region)
+        if sheet is not None:
+            _cover_against_shadow(coverage, inside, core, sheet)
         pieces = _pieces(coverage, region, inside, config) if split else [region]
         # Area and centroid are the moments of the coverage estimate: the core counts as
         # covered, the rim and the ring with their unclipped difference / level (zero-mean
@@ -447,6 +452,20 @@ def _measure(
     return rows
 
 
+def _cover_against_shadow(
+    coverage: np.ndarray, inside: np.ndarray, core: np.ndarray, sheet: Sheet
+) -> None:
+    """Coverage, in place, of a component's edge pixels that touch its shadow: one half.
+
+    Against the lit background they would count as covered (the shadow darkens them too), and
+    a fragment's texture leaves its own share of such a pixel unknown; the pixels at the
+    boundary of what the shadow left straddle the fragment's edge, covered by half of it on
+    average.
+    """
+    contact = inside & ~core & cv2.dilate(sheet.pixels.view(np.uint8), _DILATE).view(bool)
+    coverage[contact] = 0.5
+
+
 def segment_frame(
     frame: np.ndarray, model: BackgroundModel, config: SegmentationConfig
 ) -> list[dict[str, object]]:
@@ -469,11 +488,14 @@ def segment_frame(
     found.sort(key=lambda item: item[0])
     rows = []
     for _, box, inside, free, corner in found:
+        sheet = None
         if config.remove_sheets:
-            inside, box = _without_sheets(frame, model, inside, corner, box, config)
+            inside, box, sheet = _without_sheets(frame, model, inside, corner, box, config)
             if box is None:
                 continue
-        rows.extend(_measure(frame, model, inside, free, corner, box, config, split=True))
+        rows.extend(
+            _measure(frame, model, inside, free, corner, box, config, split=True, sheet=sheet)
+        )
     return rows
 
 
@@ -484,26 +506,27 @@ def _without_sheets(
     corner: tuple[int, int],
     box: tuple[int, int, int, int],
     config: SegmentationConfig,
-) -> tuple[np.ndarray, tuple[int, int, int, int] | None]:
+) -> tuple[np.ndarray, tuple[int, int, int, int] | None, Sheet | None]:
     """A component's pixels (on its padded box, top-left ``corner``) and box ``(x, y, w, h)``
-    without its shadows and dust veils (:mod:`.sheets`); box None when nothing is left."""
+    without its cast shadow (:mod:`.sheets`), and the shadow; box None when nothing is
+    left."""
     rx0, ry0 = corner
     ry1, rx1 = ry0 + inside.shape[0], rx0 + inside.shape[1]
-    kept = textured_part(
+    kept, sheet = split_sheet(
         frame[ry0:ry1, rx0:rx1],
         model.background[ry0:ry1, rx0:rx1],
         model.noise_sigma_dn,
         inside,
         config,
     )
-    if kept is inside:
-        return inside, box
+    if sheet is None:
+        return inside, box, None
     rows = np.flatnonzero(kept.any(axis=1))
     if len(rows) == 0:
-        return kept, None
+        return kept, None, sheet
     cols = np.flatnonzero(kept.any(axis=0))
     x, y = int(cols[0]) + rx0, int(rows[0]) + ry0
-    return kept, (x, y, int(cols[-1]) + rx0 - x + 1, int(rows[-1]) + ry0 - y + 1)
+    return kept, (x, y, int(cols[-1]) + rx0 - x + 1, int(rows[-1]) + ry0 - y + 1), sheet
 
 
 def _label_order(inside: np.ndarray, top_row: int, corner: tuple[int, int]) -> tuple[int, int]:

@@ -526,7 +526,7 @@ def _remove_sheets(
     boxes: list[tuple[int, tuple[int, int, int, int]]],
     segmentation: SegmentationConfig,
 ) -> list[tuple[int, tuple[int, int, int, int]]]:
-    """Take the shadows and dust veils out of the components (:mod:`.sheets`), in place:
+    """Take the cast shadows out of the components (:mod:`.sheets`), in place:
     their pixels get the label −1 (neither a component nor background); the boxes of the
     components that keep pixels."""
     kept = []

@@ -1,18 +1,20 @@
-"""Smooth sheets: cast shadows and dust veils taken out of a foreground component.
+"""Cast shadows taken out of a foreground component: smooth sheets of one ratio.
 
-A shadow on the background, or a veil of dust in front of it, differs from the background but
-has no texture of its own: there the ratio frame / background is the background's own ratio
-scaled (a shadow) or a slowly varying blend (a veil), smooth over a few pixels, its
-variation about a local average the sensor noise alone. A fragment's surface varies at that
-scale. So the pixels of a component that are smooth at that scale and form a sheet (they
-survive an opening by a disk of ``sheet_radius_px``) reaching the component's outline are a
-shadow or a veil; the sheet is grown into the band next to it whose ratio continues the
-sheet's (the band that the smoothness window blurs at the sheet's edge), and the rest of the
-component, less the thin remnants of the sheet's outer rim, is fragment. A component that is
-all sheet is no fragment.
+A shadow on the background differs from the background but has no texture of its own: there
+the frame is the background scaled by the share of light the shadow leaves, so the ratio
+frame / background is one value, smooth over a few pixels, its variation about a local average
+the sensor noise alone. A fragment's surface varies at that scale. So the smooth pixels of a
+component that have the most common ratio among them and form a sheet (they survive an opening
+by a disk of ``sheet_radius_px``) reaching the component's outline are a shadow; the sheet is
+grown into the band next to it that has its ratio (the band that the smoothness window blurs
+at the sheet's edge), and the rest of the component, less the thin remnants of the sheet's
+outer rim, is fragment. A component that is all sheet is no fragment. A veil of dust, whose
+opacity varies across it, is not one ratio and is not taken out.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -74,6 +76,22 @@ def smoothness_energy(ratio: np.ndarray, ratio_sigma: np.ndarray) -> np.ndarray:
     return cv2.blur(residual * residual / (_GAIN * ratio_sigma**2), (_WINDOW_PX, _WINDOW_PX))
 
 
+@dataclass(frozen=True, eq=False)
+class Sheet:
+    """What :func:`split_sheet` took out of a component.
+
+    Attributes
+    ----------
+    pixels : (h, w) bool ndarray
+        The sheet's pixels (with the band it took and the remnant of its rim).
+    ratio : float
+        Its frame / background ratio (the share of light a shadow leaves).
+    """
+
+    pixels: np.ndarray
+    ratio: float
+
+
 def textured_part(
     frame: np.ndarray,
     background: np.ndarray,
@@ -81,7 +99,18 @@ def textured_part(
     inside: np.ndarray,
     config: SegmentationConfig,
 ) -> np.ndarray:
-    """The pixels of a component that are not a smooth sheet (shadow or dust veil).
+    """The pixels of a component that are not a smooth sheet (:func:`split_sheet`)."""
+    return split_sheet(frame, background, noise_sigma_dn, inside, config)[0]
+
+
+def split_sheet(
+    frame: np.ndarray,
+    background: np.ndarray,
+    noise_sigma_dn: float,
+    inside: np.ndarray,
+    config: SegmentationConfig,
+) -> tuple[np.ndarray, Sheet | None]:
+    """The pixels of a component that are not a smooth sheet (a cast shadow), and the sheet.
 
     Parameters
     ----------
@@ -96,9 +125,11 @@ def textured_part(
 
     Returns
     -------
-    (h, w) bool ndarray
+    fragment : (h, w) bool ndarray
         ``inside`` itself when the component holds no sheet; otherwise its fragment pixels
         (empty when it is all sheet).
+    sheet : Sheet or None
+        None when the component holds no sheet.
 
     Examples
     --------
@@ -107,9 +138,10 @@ def textured_part(
     >>> background = np.full((40, 40), 1000.0, np.float32)
     >>> shadow = background * 0.5  # a shadow over the whole crop: no fragment in it
     >>> inside = np.zeros((40, 40), bool); inside[5:35, 5:35] = True
-    >>> textured_part(np.where(inside, shadow, background), background, 1.0, inside,
-    ...               SegmentationConfig()).any()
-    np.False_
+    >>> fragment, sheet = split_sheet(np.where(inside, shadow, background), background, 1.0,
+    ...                               inside, SegmentationConfig())
+    >>> bool(fragment.any()), round(sheet.ratio, 2)
+    (False, 0.5)
     """
     bg = np.maximum(background.astype(np.float32), 1.0)
     ratio = frame.astype(np.float32) / bg
@@ -118,13 +150,14 @@ def textured_part(
     energy = smoothness_energy(ratio, ratio_sigma)
     smooth = inside & (energy < config.sheet_energy)
     if not smooth.any():
-        return inside
+        return inside, None
     # A shadow is one ratio, the noise aside: the mode of the smooth pixels' ratio.
     values = ratio[smooth]
     width = float(np.median(ratio_sigma[smooth]))
     counts, edges = np.histogram(values, bins=max(1, int(np.ptp(values) / width) + 1))
     peak = int(np.argmax(counts))
-    alike = np.abs(ratio - 0.5 * (edges[peak] + edges[peak + 1])) <= _RATIO_SIGMAS * ratio_sigma
+    shade = 0.5 * float(edges[peak] + edges[peak + 1])
+    alike = np.abs(ratio - shade) <= _RATIO_SIGMAS * ratio_sigma
     disk = _disk(config.sheet_radius_px)
     sheet = cv2.morphologyEx((smooth & alike).view(np.uint8), cv2.MORPH_OPEN, disk).view(bool)
     # A shadow reaches the component's outline, which keeps it only as far off as an edge
@@ -134,19 +167,18 @@ def textured_part(
     outline = inside & ~cv2.erode(inside.view(np.uint8), band).view(bool)
     sheet = _holding(sheet, outline)
     if not sheet.any():
-        return inside
+        return inside, None
     # the band next to the sheet that the smoothness window blurred, where the ratio is the
     # sheet's
     reach = cv2.dilate(sheet.view(np.uint8), _disk(_BLUR_REACH_PX + 1)).view(bool)
     grown = _holding(inside & (sheet | (reach & alike)), sheet)
     rest = inside & ~grown
     if not rest.any():
-        return rest
+        return rest, Sheet(grown, shade)
     # less the rim of the sheet left against the background: thin, and without texture
     rim = _disk(_RIM_RADIUS_PX)
     core = cv2.morphologyEx(rest.view(np.uint8), cv2.MORPH_OPEN, rim)
     for _ in range(_RIM_RADIUS_PX):
         core = cv2.dilate(core, np.ones((3, 3), np.uint8)) & rest.view(np.uint8)
-    fragment = _filled(core.view(bool))
-    textured = fragment & (energy >= config.sheet_energy)
-    return _holding(fragment, textured)
+    fragment = _holding(_filled(core.view(bool)), energy >= config.sheet_energy)
+    return fragment, Sheet(inside & ~fragment, shade)
