@@ -95,7 +95,13 @@ def _views(seed: int, scenario: str, frames: int, config: SynthConfig | None = N
     """(plan, camera_id, background model, [rendered frames])."""
     if config is None:
         config = SynthConfig(fragments=5, frames=500, size_px=1024, scenario=scenario)
-    plan = plan_experiment(f"m{seed}", config, seed)
+    for attempt in range(5):  # a draw whose fragments do not fit is drawn again, a seed apart
+        try:
+            plan = plan_experiment(f"m{seed}", config, seed + 1_000_000 * attempt)
+            break
+        except GeometryError:
+            if attempt == 4:
+                raise
     for camera in plan.rig.cameras:
         background = np.stack([render_background(plan, camera.camera_id, i) for i in range(4)])
         model = build_background(background, bit_depth=plan.config.bit_depth)
