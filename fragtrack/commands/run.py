@@ -51,6 +51,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("background", "maskrcnn", "auto"),
         help="segmentation method (default: the settings'; --maskrcnn alone means maskrcnn)",
     )
+    parser.add_argument(
+        "--remove-shadows",
+        action="store_true",
+        help="take cast shadows out of the foreground (segmentation.remove_sheets)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -93,6 +98,8 @@ def settings_of(args: argparse.Namespace) -> PipelineConfig:
         )
     if args.segmentation is not None:
         segmentation = dataclasses.replace(segmentation, method=args.segmentation)
+    if args.remove_shadows:
+        segmentation = dataclasses.replace(segmentation, remove_sheets=True)
     config = dataclasses.replace(config, segmentation=segmentation)
     check_segmentation(config.segmentation)  # a bad weights file stops here, not per experiment
     return config

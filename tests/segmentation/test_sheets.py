@@ -7,12 +7,14 @@ which the background keeps 45 % of its light (the fragment in front of its shado
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import replace
 
 import cv2
 import numpy as np
 import pytest
 
+from fragtrack.commands.run import add_arguments, settings_of
 from fragtrack.config import SegmentationConfig
 from fragtrack.segmentation import build_background
 from fragtrack.segmentation.background import segment_frame
@@ -107,3 +109,13 @@ def test_textured_part_returns_the_component_itself_when_it_holds_no_sheet(model
     inside = ellipse_coverage(SHAPE, *FRAGMENT) > 0.5
     kept = textured_part(frame, model.background, model.noise_sigma_dn, inside, WITHOUT)
     assert kept is inside
+
+
+def test_the_run_command_s_remove_shadows_option_sets_remove_sheets():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert not settings_of(
+        parser.parse_args(["ARCHIVE", "--store", "S"])
+    ).segmentation.remove_sheets
+    args = parser.parse_args(["ARCHIVE", "--store", "S", "--remove-shadows"])
+    assert settings_of(args).segmentation.remove_sheets
