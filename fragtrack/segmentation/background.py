@@ -32,6 +32,8 @@ from fragtrack.segmentation.contours import outer_contour
 from fragtrack.segmentation.sheets import Sheet, split_sheet
 
 METHOD = "background"
+SHADOW_LABEL = -1
+"""Label of the pixels of a shadow taken out of a component (``remove_sheets``)."""
 _MAD_TO_SIGMA = 1.4826
 _ROI_PAD_PX = 3
 _MEDIAN_SAMPLES = 4096
@@ -324,11 +326,21 @@ def measure_component(
 ) -> list[dict[str, object]]:
     """Detections (usually one) of the component ``label`` with bounding box ``(x, y, w, h)``;
     none when it has fewer than ``min_pixels``. ``split=False`` keeps the component one
-    detection (an instance's share of a component, :mod:`.maskrcnn`)."""
+    detection (an instance's share of a component, :mod:`.maskrcnn`). Pixels labelled
+    :data:`SHADOW_LABEL` are a shadow taken out of a component (:mod:`.sheets`)."""
     rx0, ry0, rx1, ry1 = _roi(box, frame.shape)
     labels_roi = labels[ry0:ry1, rx0:rx1]
+    shadow = labels_roi == SHADOW_LABEL
     return _measure(
-        frame, model, labels_roi == label, labels_roi == 0, (rx0, ry0), box, config, split=split
+        frame,
+        model,
+        labels_roi == label,
+        labels_roi == 0,
+        (rx0, ry0),
+        box,
+        config,
+        split=split,
+        shadow=shadow if shadow.any() else None,
     )
 
 
@@ -353,12 +365,12 @@ def _measure(
     config: SegmentationConfig,
     *,
     split: bool,
-    sheet: Sheet | None = None,
+    shadow: np.ndarray | None = None,
 ) -> list[dict[str, object]]:
     """:func:`measure_component` of the component ``inside`` (bool, on the padded box whose
     top-left pixel is ``corner``), ``free`` marking the box's pixels of no component;
-    ``sheet``: the shadow taken out of it (:mod:`.sheets`), against which its edge pixels'
-    coverage is measured."""
+    ``shadow``: the pixels of the shadow taken out of it (:mod:`.sheets`), against which its
+    edge pixels' coverage is measured."""
     height, width = frame.shape
     x0, y0, w, h = box
     rx0, ry0 = corner
@@ -390,8 +402,8 @@ def _measure(
     if level > 0:
         coverage = np.zeros_like(diff)
         np.divide(diff, level, out=coverage, where=region)
-        if sheet is not None:
-            _cover_against_shadow(coverage, inside, core, sheet)
+        if shadow is not None:
+            _cover_against_shadow(coverage, inside, core, shadow)
         pieces = _pieces(coverage, region, inside, config) if split else [region]
         # Area and centroid are the moments of the coverage estimate: the core counts as
         # covered, the rim and the ring with their unclipped difference / level (zero-mean
@@ -453,7 +465,7 @@ def _measure(
 
 
 def _cover_against_shadow(
-    coverage: np.ndarray, inside: np.ndarray, core: np.ndarray, sheet: Sheet
+    coverage: np.ndarray, inside: np.ndarray, core: np.ndarray, shadow: np.ndarray
 ) -> None:
     """Coverage, in place, of a component's edge pixels that touch its shadow: one half.
 
@@ -462,7 +474,7 @@ def _cover_against_shadow(
     boundary of what the shadow left straddle the fragment's edge, covered by half of it on
     average.
     """
-    contact = inside & ~core & cv2.dilate(sheet.pixels.view(np.uint8), _DILATE).view(bool)
+    contact = inside & ~core & cv2.dilate(shadow.view(np.uint8), _DILATE).view(bool)
     coverage[contact] = 0.5
 
 
@@ -494,7 +506,17 @@ def segment_frame(
             if box is None:
                 continue
         rows.extend(
-            _measure(frame, model, inside, free, corner, box, config, split=True, sheet=sheet)
+            _measure(
+                frame,
+                model,
+                inside,
+                free,
+                corner,
+                box,
+                config,
+                split=True,
+                shadow=None if sheet is None else sheet.pixels,
+            )
         )
     return rows
 

@@ -48,6 +48,7 @@ from fragtrack.config import MaskRCNNConfig, MaskRCNNTrainConfig, SegmentationCo
 from fragtrack.errors import InputError
 from fragtrack.io.maskrcnn_weights import MaskRCNNWeights
 from fragtrack.segmentation.background import (
+    SHADOW_LABEL,
     BackgroundModel,
     component_boxes,
     foreground_mask,
@@ -527,8 +528,8 @@ def _remove_sheets(
     segmentation: SegmentationConfig,
 ) -> list[tuple[int, tuple[int, int, int, int]]]:
     """Take the cast shadows out of the components (:mod:`.sheets`), in place:
-    their pixels get the label −1 (neither a component nor background); the boxes of the
-    components that keep pixels."""
+    their pixels get :data:`~.background.SHADOW_LABEL` (neither a component nor background);
+    the boxes of the components that keep pixels."""
     kept = []
     for label, (u0, v0, u1, v1) in boxes:
         window = components[v0:v1, u0:u1]
@@ -541,7 +542,7 @@ def _remove_sheets(
             segmentation,
         )
         if fragment is not inside:
-            window[inside & ~fragment] = -1
+            window[inside & ~fragment] = SHADOW_LABEL
         if fragment.any():
             kept.append((label, (u0, v0, u1, v1)))
     return kept

@@ -3,6 +3,8 @@ network and keeps background subtraction's detections of lone textured fragments
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -111,6 +113,22 @@ def test_auto_lets_the_network_decide_the_shadow_only(network):
     assert disc in found
     # whatever the untrained network says of the shadow, the disc's detection is untouched
     assert all(r == disc or r["u_px"] > 120 for r in found)
+
+
+def test_auto_with_remove_sheets_takes_a_shadow_out_before_the_network_sees_it(network):
+    rng = np.random.default_rng(6)
+    # a fragment with its shadow touching it, and a shadow alone
+    frame, model = _frame(
+        rng, fragments=[(70, 70, 26)], shadows=[(100, 95, 28, 18), (210, 60, 28, 20)]
+    )
+    without = replace(SEG, remove_sheets=True)
+    found = segment_frame_auto(frame, model, network, without, CFG)
+    # the shadow alone is gone, the rest is one convex textured fragment the network never sees
+    assert len(found) == 1
+    assert found[0]["method"] == "background"
+    # (where it touched its shadow, the fragment's edge is known to about a pixel)
+    assert found[0]["u_px"] == pytest.approx(70, abs=1.0)
+    assert found[0]["v_px"] == pytest.approx(70, abs=1.0)
 
 
 @pytest.mark.parametrize("drop", [False, True])
