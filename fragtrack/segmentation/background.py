@@ -29,6 +29,7 @@ from fragtrack.config import SegmentationConfig
 from fragtrack.errors import InputError
 from fragtrack.schema import DETECTIONS, from_records
 from fragtrack.segmentation.contours import outer_contour
+from fragtrack.segmentation.morphology import disk, fill_holes
 from fragtrack.segmentation.sheets import Sheet, split_sheet
 
 METHOD = "background"
@@ -174,10 +175,6 @@ def threshold_dn(model: BackgroundModel, config: SegmentationConfig) -> float:
     return max(config.k_sigma * model.noise_sigma_dn, config.min_contrast * model.full_scale)
 
 
-def _kernel(radius: int) -> np.ndarray:
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-
-
 def foreground_mask(
     frame: np.ndarray, model: BackgroundModel, config: SegmentationConfig
 ) -> np.ndarray:
@@ -191,23 +188,13 @@ def foreground_mask(
     # diff > threshold ⇔ diff > floor(threshold) for integer differences.
     mask = cv2.compare(diff, float(np.floor(threshold_dn(model, config))), cv2.CMP_GT)
     if config.opening_radius_px > 0:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, _kernel(config.opening_radius_px))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, disk(config.opening_radius_px))
     if config.closing_radius_px > 0:
-        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, _kernel(config.closing_radius_px))
+        mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, disk(config.closing_radius_px))
     return mask
 
 
 _DILATE = np.ones((3, 3), np.uint8)
-
-
-def _filled(inside: np.ndarray) -> np.ndarray:
-    """(h, w) bool: the component with its holes (background not reaching the box edge) filled."""
-    n, labels = cv2.connectedComponents((~inside).view(np.uint8), connectivity=4)
-    edge = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
-    hole = np.ones(n, dtype=bool)
-    hole[0] = False
-    hole[edge] = False
-    return inside | hole[labels]
 
 
 @compiled
@@ -270,8 +257,8 @@ def _pieces(
     if np.count_nonzero(cored) < 2:
         return [region]
     if config.touching_band_px > 0:
-        faint = (_filled(inside) & ~half).view(np.uint8)
-        wide = cv2.morphologyEx(faint, cv2.MORPH_OPEN, _kernel(config.touching_band_px))
+        faint = (fill_holes(inside) & ~half).view(np.uint8)
+        wide = cv2.morphologyEx(faint, cv2.MORPH_OPEN, disk(config.touching_band_px))
         joined = half_u8 | wide
         n, joined_labels = cv2.connectedComponents(joined, connectivity=8)
         # A joined piece is a fragment when it holds a cored half-contrast piece.

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from fragtrack.config import SegmentationConfig
+from fragtrack.segmentation.morphology import disk, fill_holes
 
 _SCALE_PX = 2.0
 """Standard deviation of the Gaussian whose residual measures smoothness."""
@@ -35,10 +36,6 @@ _RIM_RADIUS_PX = 2
 ``2 · _RIM_RADIUS_PX`` px wide: an opening of that radius removes it."""
 
 
-def _disk(radius: int) -> np.ndarray:
-    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
-
-
 def _holding(pixels: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     """The 8-connected components of ``pixels`` (bool) that hold a pixel of ``seeds``."""
     n, labels = cv2.connectedComponents(pixels.view(np.uint8), connectivity=8)
@@ -46,16 +43,6 @@ def _holding(pixels: np.ndarray, seeds: np.ndarray) -> np.ndarray:
     held[labels[seeds & pixels]] = True
     held[0] = False
     return held[labels]
-
-
-def _filled(pixels: np.ndarray) -> np.ndarray:
-    """``pixels`` with their holes (4-connected background not reaching the edge) filled."""
-    n, labels = cv2.connectedComponents((~pixels).view(np.uint8), connectivity=4)
-    edge = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
-    hole = np.ones(n, dtype=bool)
-    hole[0] = False
-    hole[edge] = False
-    return pixels | hole[labels]
 
 
 def _residual_gain() -> float:
@@ -158,27 +145,27 @@ def split_sheet(
     peak = int(np.argmax(counts))
     shade = 0.5 * float(edges[peak] + edges[peak + 1])
     alike = np.abs(ratio - shade) <= _RATIO_SIGMAS * ratio_sigma
-    disk = _disk(config.sheet_radius_px)
-    sheet = cv2.morphologyEx((smooth & alike).view(np.uint8), cv2.MORPH_OPEN, disk).view(bool)
+    opening = disk(config.sheet_radius_px)
+    sheet = cv2.morphologyEx((smooth & alike).view(np.uint8), cv2.MORPH_OPEN, opening).view(bool)
     # A shadow reaches the component's outline, which keeps it only as far off as an edge
     # raises the energy; a smooth patch of a fragment's own surface is enclosed by its
     # texture.
-    band = _disk(config.sheet_radius_px + _BLUR_REACH_PX)
+    band = disk(config.sheet_radius_px + _BLUR_REACH_PX)
     outline = inside & ~cv2.erode(inside.view(np.uint8), band).view(bool)
     sheet = _holding(sheet, outline)
     if not sheet.any():
         return inside, None
     # the band next to the sheet that the smoothness window blurred, where the ratio is the
     # sheet's
-    reach = cv2.dilate(sheet.view(np.uint8), _disk(_BLUR_REACH_PX + 1)).view(bool)
+    reach = cv2.dilate(sheet.view(np.uint8), disk(_BLUR_REACH_PX + 1)).view(bool)
     grown = _holding(inside & (sheet | (reach & alike)), sheet)
     rest = inside & ~grown
     if not rest.any():
         return rest, Sheet(grown, shade)
     # less the rim of the sheet left against the background: thin, and without texture
-    rim = _disk(_RIM_RADIUS_PX)
+    rim = disk(_RIM_RADIUS_PX)
     core = cv2.morphologyEx(rest.view(np.uint8), cv2.MORPH_OPEN, rim)
     for _ in range(_RIM_RADIUS_PX):
         core = cv2.dilate(core, np.ones((3, 3), np.uint8)) & rest.view(np.uint8)
-    fragment = _holding(_filled(core.view(bool)), energy >= config.sheet_energy)
+    fragment = _holding(fill_holes(core.view(bool)), energy >= config.sheet_energy)
     return fragment, Sheet(inside & ~fragment, shade)
