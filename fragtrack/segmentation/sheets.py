@@ -29,8 +29,7 @@ _WINDOW_PX = 7
 _BLUR_REACH_PX = int(3 * _SCALE_PX) + _WINDOW_PX // 2
 """How far an edge raises the energy: the Gaussian's support and the window's half."""
 _RATIO_SIGMAS = 4.0
-"""A pixel continues the sheet when its ratio is within this many noise sigmas of the
-sheet's ratio extended to it."""
+"""A pixel has the sheet's ratio when within this many of its noise sigmas of it."""
 _RIM_RADIUS_PX = 2
 """What is left of a sheet's outer rim (its edge against the lit background) is at most
 ``2 · _RIM_RADIUS_PX`` px wide: an opening of that radius removes it."""
