@@ -10,7 +10,8 @@ renderer). Held-out plans (other seeds) of the ``overlap``,
 ``shadow``, ``dust`` and ``clean`` scenarios are then segmented by each method, frame by frame,
 and every detection's contour is filled (a pixel whose centre lies inside) and matched to the
 true visible masks (Hungarian on IoU, a match needs IoU ≥ 0.5): precision, recall and mean
-IoU per scenario and method, for the fragments of ≥ 20 px visible area; next to them the
+IoU per scenario and method, for the fragments of ≥ 20 px visible area (and how many of the
+missed ones touch another fragment in the view); next to them the
 paper's mask and box AP@0.5 and AP@[.5:.95] (``pycocotools``,
 :mod:`fragtrack.segmentation.average_precision`; smaller fragments are crowd regions there).
 
@@ -33,6 +34,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import replace
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pandas as pd
 import torch
@@ -195,6 +197,24 @@ def score_frame(rows: list[dict], truth: np.ndarray) -> tuple[int, int, int, lis
     return int(good.sum()), len(kept), len(ids), list(iou[r, c][good])
 
 
+def missed_fragments(rows: list[dict], truth: np.ndarray) -> dict[int, bool]:
+    """The true fragments (of ≥ 20 px) that no detection matches at IoU ≥ 0.5, each with
+    whether its visible pixels touch another fragment's in the view (an overlap)."""
+    ids = [int(k) for k in np.unique(truth) if k > 0 and np.count_nonzero(truth == k) >= 20]
+    shapes = [contour_mask(r["contour_uv_px"], truth.shape) for r in rows]
+    missed = {}
+    for k in ids:
+        mask = truth == k
+        best = max(
+            (np.count_nonzero(s & mask) / np.count_nonzero(s | mask) for s in shapes),
+            default=0.0,
+        )
+        if best < 0.5:
+            ring = cv2.dilate(mask.view(np.uint8), np.ones((3, 3), np.uint8)).view(bool) & ~mask
+            missed[k] = bool(np.any(truth[ring] > 0))
+    return missed
+
+
 def unseen_config(scenario: str) -> SynthConfig:
     """Test plans on what training never saw: a 900 mm rig with a 220 mm field of view (training
     drew 250–700 mm and 90–200 mm), 8-bit frames and the flake and concave shape families."""
@@ -246,6 +266,7 @@ def evaluate(
                         found[method][key] = segment(r.image, model)
                         seconds = time.perf_counter() - start
                         tp, n_det, n_true, ious = score_frame(found[method][key], r.mask)
+                        missed = missed_fragments(found[method][key], r.mask)
                         rows.append(
                             {
                                 "scenario": scenario,
@@ -255,6 +276,8 @@ def evaluate(
                                 "detections": n_det,
                                 "fragments": n_true,
                                 "iou_sum": float(np.sum(ious)),
+                                "missed_touching": sum(missed.values()),
+                                "missed_alone": len(missed) - sum(missed.values()),
                                 "seconds": seconds,
                             }
                         )
@@ -283,7 +306,8 @@ def summarize(counts: pd.DataFrame, ap: pd.DataFrame) -> pd.DataFrame:
     summary["ms_per_frame"] = 1000.0 * summary.seconds / frames
     summary = summary.join(ap.set_index(["scenario", "method"]))
     columns = ["fragments", "detections", "tp", "precision", "recall", "mean_iou"]
-    return summary[[*columns, "mask_ap50", "mask_ap", "box_ap50", "box_ap", "ms_per_frame"]]
+    tail = ["mask_ap50", "mask_ap", "box_ap50", "box_ap", "ms_per_frame"]
+    return summary[[*columns, *tail, "missed_touching", "missed_alone"]]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -405,7 +429,7 @@ def main(argv: list[str] | None = None) -> int:
     test_config = unseen_config if args.test_rig == "unseen" else None
     counts, ap = evaluate(methods, args.test_plans, args.test_frames, scenarios, test_config)
     print(f"evaluated in {time.time() - start:.0f} s")
-    with pd.option_context("display.width", 160, "display.max_columns", 20):
+    with pd.option_context("display.width", 200, "display.max_columns", 24):
         print(summarize(counts, ap).round(4))
     return 0
 
