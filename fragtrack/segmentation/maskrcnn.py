@@ -279,7 +279,8 @@ def _window(
     _, h, w = image.shape
     if h <= size and w <= size:
         return image, masks
-    if len(masks) and rng.random() >= random_fraction:
+    # (no draw at all for a share of 0: the windows of earlier trainings come out the same)
+    if len(masks) and (random_fraction == 0.0 or rng.random() >= random_fraction):
         rows, cols = torch.nonzero(masks[int(rng.integers(len(masks)))], as_tuple=True)
         k = int(rng.integers(len(rows)))
         centre_v, centre_u = int(rows[k]), int(cols[k])
