@@ -8,6 +8,7 @@ from collections.abc import Iterable
 import pandas as pd
 
 from fragtrack.io.archive import Experiment
+from fragtrack.report.style import path_text
 
 
 def experiment_report(
@@ -34,7 +35,7 @@ def experiment_report(
     lines = [
         f"# Experiment {experiment.experiment_id}",
         "",
-        f"- folder: `{experiment.folder}`",
+        f"- folder: `{path_text(experiment.folder)}`",
         f"- frames {experiment.frame_range[0]}–{experiment.frame_range[1]} at "
         f"{experiment.fps:g} fps, cameras {', '.join(experiment.camera_ids)}",
         f"- density {experiment.density_g_cm3:g} g/cm³",

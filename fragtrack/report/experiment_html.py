@@ -25,7 +25,7 @@ from fragtrack.report.html import (
     with_uncertainty,
 )
 from fragtrack.report.statistics import fit_exponential, fit_weibull, total
-from fragtrack.report.style import fragment_name
+from fragtrack.report.style import fragment_name, path_text
 
 M_PER_MM = 1e-3
 RESULT_HEADERS = (
@@ -175,7 +175,7 @@ def experiment_html(report: ExperimentReport, plotly_src: str) -> str:
     first, last = experiment.frame_range
     facts = bullet_list(
         [
-            f"folder: {experiment.folder}",
+            f"folder: {path_text(experiment.folder)}",
             f"frames {first}–{last} at {experiment.fps:g} fps, cameras "
             f"{', '.join(experiment.camera_ids)}",
             f"density {experiment.density_g_cm3:g} g/cm³",
