@@ -317,7 +317,8 @@ def measure_component(
     :data:`SHADOW_LABEL` are a shadow taken out of a component (:mod:`.sheets`)."""
     rx0, ry0, rx1, ry1 = _roi(box, frame.shape)
     labels_roi = labels[ry0:ry1, rx0:rx1]
-    shadow = labels_roi == SHADOW_LABEL
+    # (shadows are labelled only where remove_sheets took them out: no search otherwise)
+    shadow = (labels_roi == SHADOW_LABEL) if config.remove_sheets else None
     return _measure(
         frame,
         model,
@@ -327,7 +328,7 @@ def measure_component(
         box,
         config,
         split=split,
-        shadow=shadow if shadow.any() else None,
+        shadow=shadow if shadow is not None and shadow.any() else None,
     )
 
 
@@ -530,12 +531,22 @@ def _without_sheets(
     )
     if sheet is None:
         return inside, box, None
-    rows = np.flatnonzero(kept.any(axis=1))
-    if len(rows) == 0:
+    if not kept.any():
         return kept, None, sheet
-    cols = np.flatnonzero(kept.any(axis=0))
-    x, y = int(cols[0]) + rx0, int(rows[0]) + ry0
-    return kept, (x, y, int(cols[-1]) + rx0 - x + 1, int(rows[-1]) + ry0 - y + 1), sheet
+    return kept, mask_box(kept, rx0, ry0), sheet
+
+
+def mask_box(pixels: np.ndarray, u0: int, v0: int) -> tuple[int, int, int, int]:
+    """``(x, y, w, h)`` in the frame of the pixels ``pixels`` (bool, not empty) of a crop
+    whose top-left pixel is ``(u0, v0)``."""
+    rows = np.flatnonzero(pixels.any(axis=1))
+    cols = np.flatnonzero(pixels.any(axis=0))
+    return (
+        int(cols[0] + u0),
+        int(rows[0] + v0),
+        int(cols[-1] - cols[0] + 1),
+        int(rows[-1] - rows[0] + 1),
+    )
 
 
 def _label_order(inside: np.ndarray, top_row: int, corner: tuple[int, int]) -> tuple[int, int]:

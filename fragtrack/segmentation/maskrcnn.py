@@ -52,6 +52,7 @@ from fragtrack.segmentation.background import (
     BackgroundModel,
     component_boxes,
     foreground_mask,
+    mask_box,
     measure_component,
 )
 from fragtrack.segmentation.evidence import component_evidence
@@ -515,7 +516,7 @@ def segment_frame_maskrcnn(
             inside = components[box[1] : box[3], box[0] : box[2]] == label
             rows.extend(
                 measure_component(
-                    frame, model, components, label, _xywh(inside, box[0], box[1]), segmentation
+                    frame, model, components, label, mask_box(inside, box[0], box[1]), segmentation
                 )
             )
     return rows
@@ -598,7 +599,7 @@ def decide_component(
         if _untextured(frame, model, inside, box, config):
             return []
         return measure_component(
-            frame, model, components, label, _xywh(inside, u0, v0), segmentation
+            frame, model, components, label, mask_box(inside, u0, v0), segmentation
         )
     # Each pixel of the component goes to its most probable instance if that one's
     # probability is above the threshold; the rest is shadow or dust and goes to none.
@@ -636,17 +637,6 @@ def _untextured(
     return evidence.interior_px > 0 and evidence.smooth_fraction >= config.gate_smooth_fraction
 
 
-def _xywh(inside: np.ndarray, u0: int, v0: int) -> tuple[int, int, int, int]:
-    rows = np.flatnonzero(inside.any(axis=1))
-    cols = np.flatnonzero(inside.any(axis=0))
-    return (
-        int(cols[0] + u0),
-        int(rows[0] + v0),
-        int(cols[-1] - cols[0] + 1),
-        int(rows[-1] - rows[0] + 1),
-    )
-
-
 def _instance_row(
     frame: np.ndarray,
     model: BackgroundModel,
@@ -671,7 +661,7 @@ def _instance_row(
     window = sub[v0:v1, u0:u1]
     window[own] = 1
     window[edge & ~own] = 0
-    rows = measure_component(frame, model, sub, 1, _xywh(own, u0, v0), segmentation, split=False)
+    rows = measure_component(frame, model, sub, 1, mask_box(own, u0, v0), segmentation, split=False)
     return rows[0] if rows else None
 
 
