@@ -9,7 +9,8 @@ the smoothed velocity (short local fits) and of the free-flight fit over the who
 fragments were found turning, and the time of the shape stage per fragment.
 
 Run: ``.venv/bin/python -m benchmarks.bench_spinning [--frames 300] [--fragments 2]
-[--seeds 11,12] [--distances 300,600,900] [--bit-depth 8] [--shapes voronoi_cell,rock]``.
+[--seeds 11,12] [--distances 300,600,900] [--bit-depth 8] [--shapes voronoi_cell,rock]
+[--volumes 905,20000] [--sfm auto|never] [--tangency first|auto|never]``.
 """
 
 from __future__ import annotations
@@ -68,12 +69,12 @@ def _margins(archive: Path, store: ArtifactStore, experiment_id: str) -> dict[in
     return margins
 
 
-def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
+def _one(root: Path, synth: SynthConfig, config: PipelineConfig) -> tuple[pd.DataFrame, float]:
     archive, store_dir = root / "archive", root / "store"
     synthesize_archive(archive, synth)
     store = ArtifactStore(store_dir)
     start = time.perf_counter()
-    results = run_archive_in_process(archive, store, PipelineConfig())
+    results = run_archive_in_process(archive, store, config)
     run_s = time.perf_counter() - start
     evaluation = evaluate_archive(store, str(archive))
     lines = []
@@ -83,6 +84,7 @@ def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
         truth = read_ground_truth(archive / result.experiment_id).fragments
         kinds = dict(zip(truth["fragment_id"], truth["shape_kind"], strict=True))
         spins = dict(zip(truth["fragment_id"], truth["spin_rad_s"], strict=True))
+        sizes = dict(zip(truth["fragment_id"], truth["equivalent_diameter_mm"], strict=True))
         fragments = store.read_table(f"{result.experiment_id}/fragments.parquet", FRAGMENTS)
         margins = _margins(archive, store, result.experiment_id)
         shape_s = {
@@ -104,6 +106,7 @@ def _one(root: Path, synth: SynthConfig) -> tuple[pd.DataFrame, float]:
                     "seed": synth.seed,
                     "track_id": track_id,
                     "shape_kind": kinds.get(shapes.get(track_id, {}).get("fragment_id"), ""),
+                    "d_eq_mm": sizes.get(shapes.get(track_id, {}).get("fragment_id"), np.nan),
                     **{name: row.get(name, np.nan) for name in COLUMNS},
                     "rigid_margin": margins.get(track_id, np.nan),
                     "method": mine["method"].iloc[0] if len(mine) else "",
@@ -149,9 +152,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--spin", default="", help="spin range LOW,HIGH in rad/s (default: the scenario's)"
     )
+    parser.add_argument(
+        "--volumes", default="", help="volume range LOW,HIGH in mm³ (default: the generator's)"
+    )
+    parser.add_argument("--sfm", default="auto", choices=("auto", "never"))
+    parser.add_argument("--tangency", default="first", choices=("first", "auto", "never"))
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    shape = PipelineConfig().shape
+    shape = dataclasses.replace(
+        shape,
+        sfm=dataclasses.replace(shape.sfm, mode=args.sfm),
+        tangency=dataclasses.replace(shape.tangency, mode=args.tangency),
+    )
+    config = dataclasses.replace(PipelineConfig(), shape=shape)
     spin_range = tuple(float(v) for v in args.spin.split(",")) if args.spin else None
+    volumes = (
+        tuple(float(v) for v in args.volumes.split(","))
+        if args.volumes
+        else SynthConfig().volume_range_mm3
+    )
     tables = []
     load = os.getloadavg()[0]
     started = time.perf_counter()
@@ -169,13 +189,14 @@ def main(argv: list[str] | None = None) -> int:
                     bit_depth=args.bit_depth,
                     shape_kinds=tuple(args.shapes.split(",")),
                     spin_range_rad_s=spin_range,
+                    volume_range_mm3=volumes,
                     working_distance_mm=distance,
                     field_of_view_mm=120.0 * distance / 300.0,
                     board_views=6,
                     sphere_views=1,
                 )
                 with tempfile.TemporaryDirectory(prefix="fragtrack-bench-spin-") as tmp:
-                    table, run_s = _one(Path(tmp), synth)
+                    table, run_s = _one(Path(tmp), synth, config)
                 print(
                     f"{scenario} {distance:.0f} mm seed {seed}: {len(table)} tracked, {run_s:.0f} s"
                 )
@@ -197,6 +218,20 @@ def main(argv: list[str] | None = None) -> int:
             f"{group.shape_s.median():.1f} s per fragment; turning test margin "
             f"{group.rigid_margin.min():+.3f} to {group.rigid_margin.max():+.3f} "
             f"({int((group.rigid_margin < 0).sum())} turning)"
+        )
+    target = table[(table.scenario == "rotating") & (table.d_eq_mm >= 12.0)]
+    if len(target):
+        spin_ok = target.spin_error_pct.abs() <= 1.0
+        print(
+            f"\nrotating, d_eq ≥ 12 mm (issue 14's targets): {len(target)} fragments; free-flight "
+            f"velocity {target.flight_velocity_error_pct.median():.3f} %, speed "
+            f"{target.flight_speed_error_pct.median():.3f} %; spin within 1 % "
+            f"{int(spin_ok.sum())}/{len(target)}; volume |error| median "
+            f"{target.volume_error_pct.abs().median():.1f} %; rotation measured "
+            f"{int(target.method.isin(['sfm', 'tangency']).sum())}/{len(target)}; launch "
+            f"within 2σ {np.mean(target.launch_z_max <= 2.0):.2f}; bound holds "
+            f"{target.bound_holds.mean():.2f}; 90 % interval holds "
+            f"{target.interval_holds.mean():.2f}; shape stage max {target.shape_s.max():.1f} s"
         )
     for (scenario, kind), group in table.groupby(["scenario", "shape_kind"]):
         print(

@@ -474,6 +474,79 @@ class SfmConfig(Checked):
 
 
 @dataclass(frozen=True)
+class TangencyConfig(Checked):
+    """Settings of the free-flight fit of a turning fragment to its epipolar tangencies
+    (:mod:`fragtrack.shape.rotating.tangency`) and of carving with its poses."""
+
+    RANGES: ClassVar[dict[str, Bounds]] = {
+        "min_frames": (10, None),
+        "frames": (3, None),
+        "grid_frames": (2, None),
+        "carve_frames": (2, None),
+        "min_rate_rad_s": (1e-06, None),
+        "max_rate_rad_s": (1e-06, None),
+        "rates": (1, None),
+        "directions": (8, None),
+        "candidates": (1, None),
+        "window_turn_rad": (1e-03, 3.0),
+        "keep_cost_ratio": (1, None),
+        "jackknife_blocks": (3, None),
+        "smoothing": (0, None),
+        "huber_px": (1e-03, None),
+        "max_rms_px": (0, None),
+        "max_half_angle_deg": (1, 89),
+        "max_span_deg": (1, 89),
+        "min_baseline_mm": (0, None),
+        "min_margin": (None, None),
+    }
+
+    mode: Literal["first", "auto", "never"] = "first"
+    """``first``: a turning fragment gets its motion from the tangencies and is carved with
+    it, and SfM (``shape.sfm``) is tried only when that fails; ``auto``: tried only when SfM
+    fails; ``never``: not used."""
+    min_frames: int = 20
+    """Fewest frames with both silhouettes that make a fit."""
+    frames: int = 24
+    """Frames (both cameras each) in each stage of the fit, evenly spaced in its window."""
+    grid_frames: int = 8
+    """Frames of the first window, where the grid of ω is searched."""
+    carve_frames: int = 32
+    """Frames whose two silhouettes are carved with the fitted poses."""
+    min_rate_rad_s: float = 30.0
+    max_rate_rad_s: float = 1500.0
+    """The range of spin rates searched."""
+    rates: int = 12
+    """Rates of the starting grid (geometric steps)."""
+    directions: int = 200
+    """Axis directions of the starting grid (over the whole sphere: ω and −ω differ)."""
+    candidates: int = 4
+    """Best distinct grid points followed through the growing windows."""
+    window_turn_rad: float = 1.0
+    """The first window is as long as the fastest rate takes to turn this far."""
+    keep_cost_ratio: float = 3.0
+    """After each window, candidates whose robust cost exceeds the best's by this are
+    dropped."""
+    jackknife_blocks: int = 8
+    """Runs of consecutive frames left out in turn to measure the fit's spread; the
+    covariance is scaled up to it where it is wider."""
+    smoothing: int = 2
+    """Passes of a (1, 2, 1) / 4 filter along each contour (as for the frontier)."""
+    huber_px: float = 0.5
+    """Scale of the robust loss, pixels at the fragment's depth."""
+    max_rms_px: float = 1.0
+    """A fit whose robust residual scale exceeds this (pixels at the fragment's depth) is
+    rejected: the tangencies of a rigid body in free flight match to the contour noise."""
+    max_half_angle_deg: float = 60.0
+    max_span_deg: float = 30.0
+    min_baseline_mm: float = 2.0
+    """Conditioning of a pair of views (:mod:`fragtrack.tracking.frontier`)."""
+    min_margin: float = -0.02
+    """The carved body must explain every carved silhouette: its projection may fall short of
+    one by at most this fraction of its area beyond the pixel band
+    (:func:`fragtrack.shape.rotating.turning.rigid_margin`'s measure)."""
+
+
+@dataclass(frozen=True)
 class ShapeConfig(Checked):
     """Settings of the two-view visual hull and its volume (:mod:`fragtrack.shape`)."""
 
@@ -530,6 +603,8 @@ class ShapeConfig(Checked):
     """Step factor of those rounds (1 converges slowly; 4 oscillated on measured tracks)."""
     sfm: SfmConfig = field(default_factory=SfmConfig)
     """Rotating fragments: Structure-from-Motion from one camera."""
+    tangency: TangencyConfig = field(default_factory=TangencyConfig)
+    """Rotating fragments: free flight from both cameras' epipolar tangencies."""
 
 
 @dataclass(frozen=True)

@@ -285,7 +285,9 @@ TRACKS = TableSchema(
             "centre_source",
             "string",
             "silhouette (x_centre = x_raw) | hull (bias removed) | frontier (registered) | "
-            "sfm (a rotating fragment's carved-mesh centre from its SfM poses)",
+            "sfm (a rotating fragment's carved-mesh centre from its SfM poses) | tangency (a "
+            "turning fragment's centre of mass from its free flight fitted to both cameras' "
+            "epipolar tangencies)",
         ),
         ("x_mm", "float64", "Kalman-filtered position (causal), rig frame"),
         ("y_mm", "float64", ""),
@@ -327,7 +329,8 @@ FRAGMENTS = TableSchema(
             "method",
             "string",
             "cones (viewing cones, perspective) | parallel (paper's extrusion) | sfm (rotating: "
-            "SfM poses from one camera, both cameras' silhouettes carved)",
+            "SfM poses from one camera, both cameras' silhouettes carved) | tangency (rotating: "
+            "poses from both cameras' epipolar tangencies, silhouettes carved)",
         ),
         ("frames_used", "int64", "frames whose hulls were intersected (sfm: registered)"),
         ("reference_frame", "int64", "frame of the reference position; -1 without hull"),
@@ -388,7 +391,8 @@ FRAGMENTS = TableSchema(
         (
             "spin_source",
             "string",
-            "where the spin comes from: sfm (orientations), silhouettes (their period), or empty",
+            "where the spin comes from: sfm (orientations), tangency (the free-flight fit to the "
+            "epipolar tangencies), silhouettes (their period), or empty",
         ),
         (
             "spin_rad_s",
@@ -399,7 +403,7 @@ FRAGMENTS = TableSchema(
         (
             "spin_axis_x",
             "float64",
-            "unit vector of the spin axis, rig frame, right-handed turn (sfm only)",
+            "unit vector of the spin axis, rig frame, right-handed turn (sfm and tangency)",
         ),
         ("spin_axis_y", "float64", "as spin_axis_x"),
         ("spin_axis_z", "float64", "as spin_axis_x"),

@@ -46,6 +46,7 @@ from fragtrack.shape.rotating.reconstruct import (
     sfm_centre_rows,
     sfm_poses_table,
 )
+from fragtrack.shape.rotating.tangency_shape import reconstruct_by_tangency
 from fragtrack.shape.rotating.texture import vertex_grey
 from fragtrack.shape.rotating.turning import (
     area_screened,
@@ -95,7 +96,9 @@ def reconstruct_one(
         hull, inputs.contours_by_frame, inputs.positions_mm, cameras, shape.pixel_band_px
     )
     turning = margin < 0.0 or area_screened(hull)
-    rotating = _rotating(experiment, inputs, cameras, shape, track_id) if turning else None
+    rotating = (
+        _rotating(experiment, inputs, cameras, shape, track_id, gravity_mm_s2) if turning else None
+    )
     frames = instant_frames(inputs.contours_by_frame, 2 * shape.max_frames)
     if rotating is not None:
         row = rotating_row(
@@ -130,7 +133,7 @@ def reconstruct_one(
             prior=prior,
             hull=hull,
         )
-    if turning and row["spin_source"] != "sfm":
+    if turning and row["spin_source"] not in ("sfm", "tangency"):
         period = silhouette_period(
             inputs.contours_by_frame, inputs.positions_mm, cameras, experiment.fps
         )
@@ -146,17 +149,23 @@ def reconstruct_one(
         }
         if rotating is not None:
             extras.update(
-                sfm_camera=rotating.camera_id,
+                rotation_method=rotating.method,
                 spin_rad_s=rotating.spin_rad_s,
-                sfm_views=rotating.attempted,
-                reprojection_error_px=rotating.reprojection_error_px,
-                scale_residual_mm=rotating.scale_residual_mm,
+                views=rotating.attempted,
+                residual_px=rotating.reprojection_error_px,
             )
+            if rotating.method == "sfm":
+                extras.update(
+                    sfm_camera=rotating.camera_id,
+                    scale_residual_mm=rotating.scale_residual_mm,
+                )
         glb = mesh_to_glb(
             mesh,
             fragment_id=track_id,
             experiment_id=experiment.experiment_id,
-            method="sfm_carving" if rotating is not None else f"visual_hull_{row['method']}",
+            method=f"{rotating.method}_carving"
+            if rotating is not None
+            else f"visual_hull_{row['method']}",
             extras=extras,
             vertex_grey=_surface_grey(experiment, rotating, cameras) if rotating else None,
         )
@@ -183,11 +192,24 @@ def reconstruct_one(
         )
     rows = registered[0] if registered is not None else track_rows
     rows, flight = flight_of_track(rows, gravity_mm_s2, experiment.fps)
+    if rotating is not None and rotating.motion is not None and flight is not None:
+        # the tangency fit is the centre of mass's free flight, with its own covariance
+        motion = rotating.motion
+        flight = motion.free_flight(
+            flight.t0_s, _frame_time(rows, motion.reference_frame, motion.fps)
+        )
+        rows[FLIGHT_VELOCITY] = flight.velocity(rows["t_s"].to_numpy(np.float64))
     written.update(outputs.write_centred_track(track_id, rows))
     _update_motion(row, rows)
     row.update(launch_columns(flight))
     row.update(uncertainty_columns(row))
     return row, written
+
+
+def _frame_time(rows: pd.DataFrame, frame: int, fps: float) -> float:
+    """The track clock's time of a frame."""
+    offset = rows["t_s"].to_numpy(np.float64) - rows["frame"].to_numpy(np.float64) / fps
+    return float(np.median(offset)) + frame / fps
 
 
 def _surface_grey(
@@ -209,27 +231,46 @@ def _rotating(
     cameras: dict[str, Camera],
     shape: ShapeConfig,
     track_id: int,
+    gravity_mm_s2: np.ndarray,
 ) -> RotatingResult | None:
-    """SfM of a fragment that turns (``shape.sfm.mode`` auto); None when it is off or fails
-    (the reason is logged: a problem of the fragment's step)."""
-    sfm = shape.sfm
-    if sfm.mode == "never":
-        return None
-    sources = {camera_id: experiment.frames(camera_id) for camera_id in cameras}
-    try:
-        return reconstruct_rotating(
-            inputs.contours_by_frame,
-            inputs.positions_mm,
-            cameras,
-            lambda camera_id, frame: sources[camera_id].read(frame),
-            min(source.bit_depth for source in sources.values()),
-            experiment.fps,
-            sfm,
-            pixel_band_px=shape.pixel_band_px,
-        )
-    except (GeometryError, FrameReadError) as exc:
-        log.warning("SfM failed (track %s): %s", track_id, exc)
-        return None
+    """The motion and carved shape of a fragment that turns: by SfM (``shape.sfm.mode``) and
+    by its epipolar tangencies (``shape.tangency.mode``), in the order the modes say; None
+    when both are off or fail (the reasons are logged: a problem of the fragment's step)."""
+    methods = []
+    if shape.tangency.mode == "first":
+        methods.append("tangency")
+    if shape.sfm.mode == "auto":
+        methods.append("sfm")
+    if shape.tangency.mode == "auto":
+        methods.append("tangency")
+    for method in methods:
+        try:
+            if method == "tangency":
+                return reconstruct_by_tangency(
+                    inputs.contours_by_frame,
+                    inputs.positions_mm,
+                    cameras,
+                    experiment.fps,
+                    gravity_mm_s2,
+                    shape.tangency,
+                    voxels=shape.sfm.voxels,
+                    pad_px=shape.sfm.pad_px,
+                    pixel_band_px=shape.pixel_band_px,
+                )
+            sources = {camera_id: experiment.frames(camera_id) for camera_id in cameras}
+            return reconstruct_rotating(
+                inputs.contours_by_frame,
+                inputs.positions_mm,
+                cameras,
+                lambda camera_id, frame, sources=sources: sources[camera_id].read(frame),
+                min(source.bit_depth for source in sources.values()),
+                experiment.fps,
+                shape.sfm,
+                pixel_band_px=shape.pixel_band_px,
+            )
+        except (GeometryError, FrameReadError) as exc:
+            log.warning("%s failed (track %s): %s", method, track_id, exc)
+    return None
 
 
 def _update_motion(row: dict[str, object], rows: pd.DataFrame) -> None:

@@ -86,7 +86,7 @@ class _Views:
     directions: np.ndarray  # (V, M, 3) unit rays (rig frame)
 
 
-def _hull_rays(camera: Camera, contours: list[np.ndarray], passes: int) -> list[np.ndarray]:
+def hull_rays(camera: Camera, contours: list[np.ndarray], passes: int) -> list[np.ndarray]:
     """Per contour, the (H, 3) unit rig-frame rays through the convex hull of its undistorted
     points (undistorted all at once: the iteration is per point), after ``passes`` of a
     (1, 2, 1) / 4 filter along the closed contour."""
@@ -122,7 +122,7 @@ def _prepare(
         if all(cid in views and len(views[cid]) >= 3 for cid in ids)
     )
     per_camera = [
-        _hull_rays(
+        hull_rays(
             cameras[cid],
             [np.asarray(contours_by_frame[f][cid], np.float64) for f in frames],
             passes,
@@ -143,7 +143,7 @@ def _prepare(
     )
 
 
-def _limits(
+def tangent_limits(
     directions: np.ndarray, e1: np.ndarray, e2: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """(P, 2) smallest and largest ``θ`` of each pair's rays about the baseline, and the
@@ -154,7 +154,7 @@ def _limits(
     return np.arctan(np.take_along_axis(slope, index, axis=1)), index
 
 
-def _basis(b: np.ndarray, towards: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def baseline_basis(b: np.ndarray, towards: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Unit ``e1`` ⟂ ``b`` towards the object, ``e2 = b̂ × e1``, and the distance ``D``."""
     bn = b / np.linalg.norm(b, axis=1, keepdims=True)
     perp = towards - np.einsum("pk,pk->p", towards, bn)[:, None] * bn
@@ -172,9 +172,9 @@ def _with_derivatives(
     The derivatives follow the rays that reach the limits (a step of 1 µm does not move the
     tangency to another hull vertex), so only those 4 rays per pair are evaluated again.
     """
-    e1, e2, _ = _basis(b, towards)
-    limits1, index1 = _limits(d1, e1, e2)
-    limits2, index2 = _limits(d2, e1, e2)
+    e1, e2, _ = baseline_basis(b, towards)
+    limits1, index1 = tangent_limits(d1, e1, e2)
+    limits2, index2 = tangent_limits(d2, e1, e2)
     r = (limits1 - limits2) * distance[:, None]
     active1 = np.take_along_axis(d1, index1[:, :, None], axis=1)  # (P, 2, 3)
     active2 = np.take_along_axis(d2, index2[:, :, None], axis=1)
@@ -182,7 +182,7 @@ def _with_derivatives(
     for axis in range(3):
         step = b.copy()
         step[:, axis] += _STEP_MM
-        f1, f2, _ = _basis(step, towards)
+        f1, f2, _ = baseline_basis(step, towards)
         theta1 = np.arctan(
             np.einsum("pqk,pk->pq", active1, f2) / np.einsum("pqk,pk->pq", active1, f1)
         )
@@ -191,6 +191,45 @@ def _with_derivatives(
         )
         jac[:, :, axis] = ((theta1 - theta2) * distance[:, None] - r) / _STEP_MM
     return r, jac
+
+
+def pair_conditioning(
+    d1: np.ndarray,
+    d2: np.ndarray,
+    b: np.ndarray,
+    towards: np.ndarray,
+    same_camera: np.ndarray,
+    *,
+    max_half_angle: float,
+    max_span: float,
+    min_baseline_mm: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Which pairs of views are well conditioned, and their distances ``D``.
+
+    Parameters
+    ----------
+    d1, d2 : (P, M, 3) ndarray
+        The two views' rays (one frame for all: the rig's, or the object's).
+    b, towards : (P, 3) ndarray
+        Baselines (view 1's centre to view 2's) and view 1's centre to the object.
+    same_camera : (P,) ndarray of bool
+        Pairs of one camera in two frames, which also need ``min_baseline_mm``.
+    """
+    length = np.linalg.norm(b, axis=1)
+    ok = length > 1e-9
+    ok &= ~same_camera | (length >= min_baseline_mm)
+    b = np.where(ok[:, None], b, 1.0)
+    e1, e2, distance = baseline_basis(b, towards)
+    ok &= distance > 0
+    for d in (d1, d2):
+        a = np.einsum("pmk,pk->pm", d, e1)
+        s = np.einsum("pmk,pk->pm", d, e2)
+        n = np.sqrt(a * a + s * s)
+        # rays close to the plane through the baseline and the object, and a narrow fan
+        ok &= np.all(a > np.cos(max_half_angle) * n, axis=1)
+        theta = np.arctan2(s, a)
+        ok &= theta.max(axis=1) - theta.min(axis=1) < max_span
+    return ok, distance
 
 
 def _usable(
@@ -207,22 +246,17 @@ def _usable(
     """Which pairs are well conditioned; their ``towards`` vectors and distances."""
     c1 = centres[views.camera[v1]] - positions[views.frame_slot[v1]]
     c2 = centres[views.camera[v2]] - positions[views.frame_slot[v2]]
-    b = c2 - c1
     towards = -c1  # from view 1's centre to the object (its origin)
-    length = np.linalg.norm(b, axis=1)
-    ok = length > 1e-9
-    ok &= (views.camera[v1] != views.camera[v2]) | (length >= min_baseline_mm)
-    b = np.where(ok[:, None], b, 1.0)
-    e1, e2, distance = _basis(b, towards)
-    ok &= distance > 0
-    for v in (v1, v2):
-        a = np.einsum("pmk,pk->pm", views.directions[v], e1)
-        s = np.einsum("pmk,pk->pm", views.directions[v], e2)
-        n = np.sqrt(a * a + s * s)
-        # rays close to the plane through the baseline and the object, and a narrow fan
-        ok &= np.all(a > np.cos(max_half_angle) * n, axis=1)
-        theta = np.arctan2(s, a)
-        ok &= theta.max(axis=1) - theta.min(axis=1) < max_span
+    ok, distance = pair_conditioning(
+        views.directions[v1],
+        views.directions[v2],
+        c2 - c1,
+        towards,
+        views.camera[v1] == views.camera[v2],
+        max_half_angle=max_half_angle,
+        max_span=max_span,
+        min_baseline_mm=min_baseline_mm,
+    )
     return ok, towards, distance
 
 

@@ -29,6 +29,7 @@ SOURCE_SILHOUETTE = "silhouette"
 SOURCE_HULL = "hull"
 SOURCE_FRONTIER = "frontier"
 SOURCE_SFM = "sfm"
+SOURCE_TANGENCY = "tangency"
 _SMOOTH_POSITION = ["x_smooth_mm", "y_smooth_mm", "z_smooth_mm"]
 _SMOOTH_VELOCITY = ["vx_smooth_mm_s", "vy_smooth_mm_s", "vz_smooth_mm_s"]
 _SMOOTH_ACCELERATION = ["ax_smooth_mm_s2", "ay_smooth_mm_s2", "az_smooth_mm_s2"]
@@ -108,7 +109,8 @@ def smooth_tracks(tracks: pd.DataFrame, config: MotionConfig) -> pd.DataFrame:
     pandas.DataFrame
         A copy with ``*_smooth_*`` columns computed for every row, coasted rows included (from
         the measured rows around them). Rows whose ``centre_source`` is not ``hull``,
-        ``frontier`` or ``sfm`` get the raw point as their centre and source ``silhouette``.
+        ``frontier``, ``sfm`` or ``tangency`` get the raw point as their centre and source
+        ``silhouette``.
     """
     if config.window_frames < config.polyorder + 2:
         raise InputError(
@@ -121,7 +123,7 @@ def smooth_tracks(tracks: pd.DataFrame, config: MotionConfig) -> pd.DataFrame:
     out = conform(tracks, TRACKS).sort_values(["track_id", "frame"], kind="stable")
     out = out.reset_index(drop=True)
     source = out["centre_source"].to_numpy().astype(object)
-    corrected = np.isin(source, (SOURCE_HULL, SOURCE_FRONTIER, SOURCE_SFM))
+    corrected = np.isin(source, (SOURCE_HULL, SOURCE_FRONTIER, SOURCE_SFM, SOURCE_TANGENCY))
     corrected &= np.all(np.isfinite(out[CENTRE].to_numpy(np.float64)), axis=1)
     out.loc[~corrected, CENTRE] = out.loc[~corrected, _RAW].to_numpy(np.float64)
     out["centre_source"] = np.where(corrected, source, SOURCE_SILHOUETTE)

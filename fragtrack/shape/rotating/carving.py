@@ -25,6 +25,12 @@ from fragtrack.errors import GeometryError, InputError
 
 _OUTSIDE = -1e9
 
+MIN_FILL = 0.849
+"""The share of its convex hull that a fragment fills, at least, 19 times in 20 in the family
+that fills it least (the generator's rocks; ``benchmarks/calibrate_carved_fill.py``): the
+lower end of a carved volume's interval, since silhouettes carve down to the body at best and
+to its convex hull at least."""
+
 
 def _project(
     points: np.ndarray, rotation: np.ndarray, translation: np.ndarray, k: np.ndarray

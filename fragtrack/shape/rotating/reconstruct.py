@@ -40,11 +40,18 @@ from fragtrack.errors import GeometryError, InputError
 from fragtrack.records import Camera
 from fragtrack.schema import SFM_POSES, TRACKS, conform
 from fragtrack.shape.hull import HullResult
-from fragtrack.shape.rotating.carving import carve, point_support
+from fragtrack.shape.rotating.carving import MIN_FILL, carve, point_support
 from fragtrack.shape.rotating.sfm import SfmPoses, pinhole_crop, solve_poses
 from fragtrack.shape.rotating.spin import SpinEstimate, estimate_spin, spin_columns
+from fragtrack.shape.rotating.tangency import TangencyMotion
 from fragtrack.shape.volume import VolumeEstimate, fragment_properties
-from fragtrack.tracking.motion import CENTRE, SOURCE_SFM, SOURCE_SILHOUETTE, kinetic_energy_j
+from fragtrack.tracking.motion import (
+    CENTRE,
+    SOURCE_SFM,
+    SOURCE_SILHOUETTE,
+    SOURCE_TANGENCY,
+    kinetic_energy_j,
+)
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +95,13 @@ class RotatingResult:
         (``SfmConfig.min_support``).
     reprojection_error_px : float
     attempted : int
-        Views given to SfM.
+        Views given to SfM (tangency: views in the motion fit).
+    method : str
+        ``sfm`` (poses from SfM in ``camera_id``) or ``tangency`` (poses from both cameras'
+        epipolar tangencies, :mod:`.tangency`; ``scale_mm`` is then 1, ``scale_residual_mm``
+        and ``reprojection_error_px`` the tangency residuals).
+    motion : TangencyMotion or None
+        The tangency fit (its covariance gives the launch velocity's uncertainty).
     """
 
     mesh: trimesh.Trimesh
@@ -106,6 +119,8 @@ class RotatingResult:
     silhouettes_dropped: int
     reprojection_error_px: float
     attempted: int
+    method: str = "sfm"
+    motion: TangencyMotion | None = None
 
 
 def _scaled_area(contour: np.ndarray, depth_mm: float) -> float:
@@ -240,7 +255,7 @@ def _sfm_in_camera(
     return poses
 
 
-def _silhouette_views(
+def silhouette_views(
     frames: np.ndarray,
     rig_from_object: np.ndarray,
     centres_rig_mm: np.ndarray,
@@ -363,7 +378,7 @@ def _reconstruct_in(
     else:
         low, high = point_mm - 1.0, point_mm + 1.0
     margin = 0.5 * float(np.max(high - low)) + 1.0
-    distances, intrinsics, rotations, cam_translations = _silhouette_views(
+    distances, intrinsics, rotations, cam_translations = silhouette_views(
         poses.frames, rig_from_model, origins_rig, contours_by_frame, cameras, config.pad_px
     )
     support = point_support(
@@ -462,7 +477,7 @@ def sfm_centre_rows(rows: pd.DataFrame, result: RotatingResult) -> pd.DataFrame:
     shift = np.column_stack([np.interp(frames[within], at, offsets[:, i]) for i in range(3)])
     index = np.flatnonzero(within)
     out.loc[index, CENTRE] = raw[within] + shift
-    out.loc[index, "centre_source"] = SOURCE_SFM
+    out.loc[index, "centre_source"] = SOURCE_SFM if result.method == "sfm" else SOURCE_TANGENCY
     return out
 
 
@@ -475,16 +490,17 @@ def rotating_row(
     track_id: int,
     bound: HullResult | None = None,
 ) -> dict[str, object]:
-    """The FRAGMENTS row of a fragment reconstructed by SfM.
+    """The FRAGMENTS row of a fragment reconstructed by SfM or by its tangencies.
 
     The estimate is the carved mesh's volume (a many-view hull of a convex fragment is its
     convex hull; a non-convex one's concavities stay filled, measured in
-    ``benchmarks/RESULTS.md``), its interval the pixel band's ∓ volume. The bound is
-    ``bound``'s, a two-view hull of one instant, which holds whatever the SfM poses' errors;
-    without it, the carved mesh.
+    ``benchmarks/RESULTS.md``). Its interval reaches up by the pixel band's volume and down to
+    :data:`~fragtrack.shape.rotating.carving.MIN_FILL` of it, less the band: the carved hull
+    lies between the body and its convex hull. The bound is ``bound``'s, a two-view hull of
+    one instant, which holds whatever the poses' errors; without it, the carved mesh.
     """
     volume = float(result.mesh.volume)
-    low, high = volume - result.band_mm3, volume + result.band_mm3
+    low, high = MIN_FILL * volume - result.band_mm3, volume + result.band_mm3
     limits = (volume, low, high)
     if bound is not None and bound.ok:
         limits = (bound.volume_bound_mm3, bound.volume_band_lo_mm3, bound.volume_band_hi_mm3)
@@ -506,7 +522,7 @@ def rotating_row(
     row: dict[str, object] = {
         "experiment_id": experiment_id,
         "track_id": int(track_id),
-        "method": "sfm",
+        "method": result.method,
         "frames_used": len(result.frames),
         "reference_frame": result.reference_frame,
     }
@@ -516,7 +532,7 @@ def rotating_row(
     finite = np.isfinite(mass) and np.isfinite(speed_mm_s)
     row["kinetic_energy_j"] = float(kinetic_energy_j(mass, speed_mm_s)) if finite else np.nan
     row["mesh_file"] = f"meshes/{int(track_id)}.glb"
-    row.update(spin_columns(result.spin))
+    row.update(spin_columns(result.spin, source=result.method))
     return row
 
 

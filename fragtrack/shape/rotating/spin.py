@@ -147,16 +147,16 @@ SPIN_COLUMNS = (
 """The FRAGMENTS columns of a spin estimate."""
 
 
-def spin_columns(spin: SpinEstimate | None) -> dict[str, float | str]:
-    """The :data:`SPIN_COLUMNS` values of a spin from orientations (source ``"sfm"``; an empty
-    source and NaN without one)."""
+def spin_columns(spin: SpinEstimate | None, source: str = "sfm") -> dict[str, float | str]:
+    """The :data:`SPIN_COLUMNS` values of a spin from orientations (``source``: ``sfm`` or
+    ``tangency``; an empty source and NaN without one)."""
     if spin is None:
         return {"spin_source": "", **dict.fromkeys(SPIN_COLUMNS[1:], float("nan"))}
     return dict(
         zip(
             SPIN_COLUMNS,
             (
-                "sfm",
+                source,
                 spin.rate_rad_s,
                 spin.rate_sigma_rad_s,
                 *(float(v) for v in spin.axis),

@@ -88,14 +88,55 @@ def rigid_margin(
     """
     if not hull.ok or hull.mesh is None or len(hull.frames_used) < 2:
         return float("inf")
+    frames = list(hull.frames_used)
+    identity = np.broadcast_to(np.eye(3), (len(frames), 3, 3))
+    centres = np.stack([np.asarray(positions_mm[f], np.float64) for f in frames])
+    return pose_margin(
+        hull.mesh, frames, identity, centres, contours_by_frame, cameras, pixel_band_px
+    )
+
+
+def pose_margin(
+    mesh: trimesh.Trimesh,
+    frames: list[int],
+    rig_from_object: np.ndarray,
+    centres_mm: np.ndarray,
+    contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
+    cameras: Mapping[str, Camera],
+    pixel_band_px: float,
+) -> float:
+    """How well one rigid body, posed per frame, explains the silhouettes of those frames.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        Closed mesh in the object frame (mm).
+    frames : list of int
+    rig_from_object : (N, 3, 3) ndarray
+        The body's orientation in each frame.
+    centres_mm : (N, 3) ndarray
+        The object frame's origin in each frame (rig frame).
+    contours_by_frame, cameras, pixel_band_px
+        As for :func:`rigid_margin`.
+
+    Returns
+    -------
+    float
+        The smallest, over the views, of ``projected area / silhouette area − 1`` plus that
+        view's pixel-band fraction (``inf`` without a view to compare).
+    """
     margins = []
-    for frame in hull.frames_used:
-        for camera_id, contour in contours_by_frame[frame].items():
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    for k, frame in enumerate(frames):
+        posed = trimesh.Trimesh(vertices @ rig_from_object[k].T, mesh.faces, process=False)
+        for camera_id, contour in contours_by_frame.get(frame, {}).items():
+            if camera_id not in cameras:
+                continue
             contour = np.asarray(contour, dtype=np.float64)
             area_px = _area(contour)
             camera = cameras[camera_id]
             area = _area(pixels_to_normalized(camera, contour))
-            shadow = projected_area(hull.mesh, camera, positions_mm[frame])
+            shadow = projected_area(posed, camera, centres_mm[k])
             if area_px <= 0 or area <= 0 or not np.isfinite(shadow):
                 continue
             band = _perimeter(contour) * pixel_band_px / area_px

@@ -1,0 +1,124 @@
+"""Free flight of a turning fragment from exact silhouettes in two asymmetric cameras.
+
+An irregular rock (d_eq 19.7 mm, non-convex) turns at 300 rad/s about a tilted axis while its
+centre of mass follows a parabola; its contours are the 0.5 iso-lines of supersampled
+coverage maps in two deliberately asymmetric, distorted cameras, at frames dense near the
+middle of a 20 ms track and sparser away from it (the fit grows its window from the middle).
+One pixel is ~0.12 mm at the rock. The iso-line rounds corners differently in each view, so
+a tangency residual carries ~0.01 mm; hundreds of pairs fix ω and the velocity far better
+than the tolerances below (0.3 % of the rate, 0.2 % of the speed, 0.1 mm of the centre
+across the spin axis), which leave room for the discretisation.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from fragtrack.config import TangencyConfig
+from fragtrack.errors import GeometryError, InputError
+from fragtrack.shape.rotating.tangency import fit_tangency_motion
+from fragtrack.shape.rotating.tangency_shape import reconstruct_by_tangency
+from fragtrack.synth.shapes import rock
+from tests.fixtures_cameras import asymmetric_cam0, asymmetric_cam1
+from tests.shape.scenes import contours_of
+
+G = np.array([0.0, 9810.0, 0.0])
+FPS = 12_500.0
+OFFSETS = (0, 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64, 96, 125)
+OMEGA = 300.0 * np.array([0.6, -0.3, 0.74]) / np.linalg.norm([0.6, -0.3, 0.74])
+MIDDLE = 125
+
+
+def _motion(frames, start, velocity, rotation0):
+    t = (np.asarray(frames) - MIDDLE) / FPS
+    centres = start + velocity * t[:, None] + 0.5 * G * t[:, None] ** 2
+    rotations = Rotation.from_rotvec(np.outer(t, OMEGA)) * rotation0
+    return centres, rotations.as_matrix()
+
+
+def _contours(cameras, mesh, frames, centres, rotations):
+    out = {}
+    for frame, centre, rotation in zip(frames, centres, rotations, strict=True):
+        out.update({frame: contours_of(cameras, mesh, {frame: centre}, rotation)[frame]})
+    return out
+
+
+@pytest.fixture(scope="module")
+def scene():
+    cameras = {"cam0": asymmetric_cam0(), "cam1": asymmetric_cam1()}
+    shape = rock(np.random.default_rng(3), 4000.0)
+    frames = sorted({MIDDLE + s * o for o in OFFSETS for s in (-1, 1)})
+    start = np.array([-4.0, -2.0, 300.0])
+    velocity = np.array([900.0, -300.0, -400.0])
+    rotation0 = Rotation.from_rotvec([0.4, 1.1, -0.2])
+    centres, rotations = _motion(frames, start, velocity, rotation0)
+    contours = _contours(cameras, shape.mesh, frames, centres, rotations)
+    # the silhouette-centroid track: the centre plus a wobble that turns with the body
+    offset = np.array([0.8, -0.5, 0.6])
+    raw = centres + np.einsum("nij,j->ni", rotations, offset)
+    return cameras, shape, frames, centres, velocity, contours, dict(zip(frames, raw, strict=True))
+
+
+def test_the_tangencies_give_spin_velocity_and_centre_of_mass(scene):
+    cameras, _, _, centres, velocity, contours, raw = scene
+    motion = fit_tangency_motion(contours, raw, cameras, FPS, G)
+    assert motion.reference_frame == MIDDLE
+    rate = np.linalg.norm(motion.omega_rad_s)
+    assert abs(rate / 300.0 - 1.0) < 0.003
+    axis = motion.omega_rad_s / rate
+    assert np.degrees(np.arccos(axis @ OMEGA / 300.0)) < 0.5
+    assert np.linalg.norm(motion.velocity_mm_s - velocity) / np.linalg.norm(velocity) < 0.002
+    # across the axis the centre of mass is fixed; along it, the tangencies leave it free
+    error = motion.position_mm - centres[list(sorted(raw)).index(MIDDLE)]
+    assert np.linalg.norm(error - (error @ axis) * axis) < 0.1
+    sigma = np.sqrt(np.diag(motion.covariance))
+    assert np.all(np.isfinite(sigma)) and motion.covariance.shape == (9, 9)
+    assert np.all(np.abs(motion.velocity_mm_s - velocity) < 4.0 * sigma[3:6] + 0.5)
+    assert motion.rms_mm / motion.pixel_mm < 0.3
+    spin = motion.spin()
+    assert spin.rate_rad_s == pytest.approx(rate) and spin.rate_sigma_rad_s > 0
+
+
+def test_carving_with_the_fitted_poses_gives_the_volume_and_a_pose_per_frame(scene):
+    cameras, shape, frames, centres, _, contours, raw = scene
+    result = reconstruct_by_tangency(contours, raw, cameras, FPS, G, voxels=64)
+    assert result.method == "tangency" and result.motion is not None
+    assert np.array_equal(result.frames, np.asarray(frames))
+    assert result.rig_from_object.shape == (len(frames), 3, 3)
+    # a hull of views from all around: at least the body, at most its convex hull (+ grid)
+    true = shape.mesh.volume
+    assert 0.98 * true < result.mesh.volume < 1.03 * shape.mesh.convex_hull.volume
+    # the carved centroid fixes the centre along the axis: the centres are the body's
+    assert np.max(np.linalg.norm(result.centres_rig_mm - centres, axis=1)) < 0.5
+    assert abs(result.spin_rad_s / 300.0 - 1.0) < 0.003
+
+
+def test_silhouettes_of_two_bodies_are_not_taken_for_one(scene):
+    cameras, _, frames, centres, velocity, contours, raw = scene
+    other = rock(np.random.default_rng(8), 4000.0)
+    _, rotations = _motion(frames, centres[0], velocity, Rotation.identity())
+    late = [f for f in frames if f > MIDDLE + 10]
+    mixed = dict(contours)
+    index = [frames.index(f) for f in late]
+    mixed.update(_contours(cameras, other.mesh, late, centres[index], rotations[index]))
+    with pytest.raises(GeometryError):
+        reconstruct_by_tangency(mixed, raw, cameras, FPS, G, voxels=48)
+
+
+def test_bad_input_is_named(scene):
+    cameras, _, _, _, _, contours, raw = scene
+    with pytest.raises(InputError, match="cameras"):
+        fit_tangency_motion(contours, raw, {"cam0": cameras["cam0"]}, FPS, G)
+    with pytest.raises(InputError, match="fps"):
+        fit_tangency_motion(contours, raw, cameras, 0.0, G)
+    few = {f: contours[f] for f in list(contours)[:5]}
+    with pytest.raises(GeometryError, match="frames"):
+        fit_tangency_motion(few, raw, cameras, FPS, G)
+    with pytest.raises(GeometryError, match="frames"):
+        fit_tangency_motion(
+            contours, raw, cameras, FPS, G, dataclasses.replace(TangencyConfig(), min_frames=99)
+        )

@@ -1,0 +1,89 @@
+"""A turning fragment runs end to end: found turning, its free flight fitted to both cameras'
+epipolar tangencies, carved with those poses, and its spin, launch velocity and volume agree
+with the truth.
+
+One 8-bit experiment at 450 mm (a rig other than the generator's default 300 mm), one rock of
+6 000–12 000 mm³ spinning at 100–300 rad/s, 200 frames, SfM off (the tangency fit alone).
+The tolerances are those of issue 14's targets with room for one fragment: spin within 1 %,
+launch velocity within 1 % and 4σ, volume within 8 % (the carved hull keeps a rock's
+concavities filled: +2 to +5 % on the benchmark's rocks) and inside its interval.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from fragtrack.config import PipelineConfig
+from fragtrack.io.ground_truth import read_ground_truth
+from fragtrack.io.store import ArtifactStore
+from fragtrack.steps.archive import run_archive_in_process
+from fragtrack.synth.archive import synthesize_archive
+from tests.synth_small import small_synth
+
+EXPERIMENT = "exp-000"
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("rotating")
+    synth = small_synth(
+        fragments=1,
+        frames=200,
+        size_px=384,
+        scenario="rotating",
+        bit_depth=8,
+        shape_kinds=("rock",),
+        volume_range_mm3=(6000.0, 12000.0),
+        working_distance_mm=450.0,
+        field_of_view_mm=150.0,
+        seed=41,
+    )
+    synthesize_archive(root / "archive", synth)
+    config = PipelineConfig()
+    shape = dataclasses.replace(
+        config.shape, sfm=dataclasses.replace(config.shape.sfm, mode="never")
+    )
+    (result,) = run_archive_in_process(
+        root / "archive", ArtifactStore(root / "store"), dataclasses.replace(config, shape=shape)
+    )
+    assert result.status == "completed", result
+    return root
+
+
+def test_a_turning_fragment_gets_spin_launch_and_volume_from_its_tangencies(run: Path) -> None:
+    fragments = pd.read_parquet(run / "store" / EXPERIMENT / "fragments.parquet")
+    truth = read_ground_truth(run / "archive" / EXPERIMENT)
+    assert len(fragments) == 1
+    row = fragments.iloc[0]
+    true = truth.fragments.iloc[0]
+    assert row["status"] == "ok" and row["method"] == "tangency"
+    assert row["spin_source"] == "tangency"
+    assert abs(row["spin_rad_s"] / true["spin_rad_s"] - 1.0) < 0.01
+    assert np.isfinite(row["spin_sigma_rad_s"]) and row["spin_sigma_rad_s"] > 0
+    poses = truth.poses.sort_values("frame")
+    at = poses.iloc[int(np.argmin(np.abs(poses["t_s"].to_numpy() - row["launch_t_s"])))]
+    velocity = at[["vx_mm_s", "vy_mm_s", "vz_mm_s"]].to_numpy(np.float64)
+    launch = row[["vx_launch_mm_s", "vy_launch_mm_s", "vz_launch_mm_s"]].to_numpy(np.float64)
+    sigma = row[["vx_launch_sigma_mm_s", "vy_launch_sigma_mm_s", "vz_launch_sigma_mm_s"]]
+    assert np.linalg.norm(launch - velocity) / np.linalg.norm(velocity) < 0.01
+    assert np.all(np.abs(launch - velocity) < 4.0 * sigma.to_numpy(np.float64))
+    volume = true["volume_mm3"]
+    assert abs(row["volume_mm3"] / volume - 1.0) < 0.08
+    assert row["volume_lo_mm3"] <= volume <= row["volume_hi_mm3"]
+    assert volume <= row["volume_bound_hi_mm3"]
+
+
+def test_its_track_is_centred_on_the_fitted_centre_of_mass(run: Path) -> None:
+    store = run / "store" / EXPERIMENT
+    tracks = pd.read_parquet(store / "tracks.parquet")
+    measured = tracks[tracks["status"] == "measured"]
+    assert set(measured["centre_source"]) == {"tangency"}
+    assert (store / "sfm").is_dir() and len(list((store / "sfm").glob("*.parquet"))) == 1
+    # the centres lie on one parabola: their velocity is the fit's in every row
+    flight = measured[["vx_flight_mm_s", "vy_flight_mm_s", "vz_flight_mm_s"]].to_numpy()
+    assert np.all(np.isfinite(flight))
