@@ -484,4 +484,8 @@ def mesh_agreement(
     hull.apply_translation(np.asarray(hull_origin_rig_mm, dtype=np.float64))
     truth = true_mesh.copy()  # type: ignore[attr-defined]
     truth.apply_transform(np.asarray(rig_from_object, dtype=np.float64))
-    return volume_iou(hull, truth), chamfer_distance(hull, truth, samples=2000)
+    try:
+        iou = volume_iou(hull, truth)
+    except InputError:  # a stored mesh that is not closed has no volume to compare
+        iou = float("nan")
+    return iou, chamfer_distance(hull, truth, samples=2000)

@@ -159,7 +159,8 @@ def carved_mesh(field: np.ndarray, origin: np.ndarray, spacing: float) -> trimes
     Raises
     ------
     GeometryError
-        When nothing is left inside, or the object touches the box (the box was too small).
+        When nothing is left inside, the object touches the box (the box was too small), or
+        the surface cannot be closed.
     """
     inside = field > 0
     if not inside.any():
@@ -177,6 +178,8 @@ def carved_mesh(field: np.ndarray, origin: np.ndarray, spacing: float) -> trimes
     components = mesh.split(only_watertight=True)
     if len(components) > 1:  # specks left by badly placed views: keep the body
         mesh = max(components, key=lambda m: m.volume)
+    if not len(components) or not mesh.is_watertight:
+        raise GeometryError("carving gave an open surface (no closed body to measure)")
     return mesh
 
 

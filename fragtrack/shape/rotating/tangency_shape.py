@@ -15,7 +15,6 @@ import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
-import trimesh
 
 from fragtrack.camera import rig_to_camera
 from fragtrack.config import TangencyConfig
@@ -98,7 +97,8 @@ def reconstruct_by_tangency(
     rate = float(np.linalg.norm(motion.omega_rad_s))
     axis = motion.omega_rad_s / rate if rate > 0 else np.zeros(3)
     shift = float(np.asarray(mesh.center_mass) @ axis) * axis
-    mesh = trimesh.Trimesh(np.asarray(mesh.vertices) - shift, mesh.faces, process=False)
+    mesh = mesh.copy()
+    mesh.apply_translation(-shift)
     motion = dataclasses.replace(motion, position_mm=motion.position_mm + shift)
     margin = pose_margin(
         mesh,
