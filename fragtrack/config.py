@@ -540,7 +540,7 @@ class TangencyConfig(Checked):
     max_span_deg: float = 30.0
     min_baseline_mm: float = 2.0
     """Conditioning of a pair of views (:mod:`fragtrack.tracking.frontier`)."""
-    min_margin: float = -0.02
+    min_margin: float = -0.05
     """The carved body must explain every carved silhouette: its projection may fall short of
     one by at most this fraction of its area beyond the pixel band
     (:func:`fragtrack.shape.rotating.turning.rigid_margin`'s measure)."""

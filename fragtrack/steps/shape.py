@@ -1,4 +1,4 @@
-"""The shape step of one fragment: hull (or SfM), volume, mass, GLB, re-centred track rows.
+"""The shape step of one fragment: hull (or carved poses), volume, mass, GLB, centred track rows.
 
 For one track it builds the two-view hull, the volume bound and estimate, the mass and the
 motion figures (:mod:`fragtrack.shape.reconstruct`) and writes the fragment's mesh, its row of
@@ -7,12 +7,14 @@ re-smoothed from those centres (:mod:`fragtrack.tracking.centre`; the row's volu
 stay the first hull's).
 
 A fragment that turns (:func:`fragtrack.shape.rotating.turning.rigid_margin`: one rigid body
-that does not turn cannot explain all its silhouettes) is reconstructed by SfM instead
-(``shape.sfm``, ``docs/sfm.md``), which also gives its spin; without SfM's orientations, the
-spin rate comes from the period of its silhouettes where they repeat within the track
-(:mod:`fragtrack.shape.rotating.period`). Without SfM it gets the smallest hull of one instant: the
-hulls of several instants of a turning fragment would cut each other below it, and the
-hull-centre correction assumes that it does not turn.
+that does not turn cannot explain all its silhouettes) gets its poses another way: its free
+flight fitted to both cameras' epipolar tangencies (``shape.tangency``,
+:mod:`fragtrack.shape.rotating.tangency`), or SfM from one camera (``shape.sfm``), in the order
+their modes say (``docs/sfm.md``). The poses carve its mesh and give its spin and its centre
+of mass in every frame. Without poses, the spin rate comes from the period of its silhouettes
+where they repeat within the track (:mod:`fragtrack.shape.rotating.period`), and it gets the
+smallest hull of one instant: the hulls of several instants of a turning fragment would cut
+each other below it, and the hull-centre correction assumes that it does not turn.
 
 A fragment of an experiment with one camera gets its motion scaled by gravity and no shape
 (:mod:`fragtrack.steps.one_camera`).

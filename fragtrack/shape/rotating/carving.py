@@ -168,7 +168,9 @@ def carved_mesh(field: np.ndarray, origin: np.ndarray, spacing: float) -> trimes
     if inside[[0, -1]].any() or inside[:, [0, -1]].any() or inside[:, :, [0, -1]].any():
         raise GeometryError("the carved object touches its box")
     padded = np.pad(field, 1, constant_values=float(field.min()))
-    verts, faces, _, _ = marching_cubes(padded, level=0.0, spacing=(spacing,) * 3)
+    verts, faces, _, _ = marching_cubes(
+        padded, level=0.0, spacing=(spacing,) * 3, allow_degenerate=False
+    )
     verts = verts + np.asarray(origin) - spacing
     mesh = trimesh.Trimesh(verts, faces[:, ::-1], process=True)
     if mesh.volume < 0:
