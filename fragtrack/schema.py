@@ -332,7 +332,11 @@ FRAGMENTS = TableSchema(
             "SfM poses from one camera, both cameras' silhouettes carved) | tangency (rotating: "
             "poses from both cameras' epipolar tangencies, silhouettes carved)",
         ),
-        ("frames_used", "int64", "frames whose hulls were intersected (sfm: registered)"),
+        (
+            "frames_used",
+            "int64",
+            "frames whose hulls were intersected (sfm: registered; tangency: frames with a pose)",
+        ),
         ("reference_frame", "int64", "frame of the reference position; -1 without hull"),
         ("volume_bound_mm3", "float64", "two-view hull volume: an upper bound"),
         ("volume_bound_lo_mm3", "float64", "hull volume with contours eroded by the pixel band"),
