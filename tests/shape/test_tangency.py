@@ -105,7 +105,7 @@ def test_silhouettes_of_two_bodies_are_not_taken_for_one(scene):
     mixed = dict(contours)
     index = [frames.index(f) for f in late]
     mixed.update(_contours(cameras, other.mesh, late, centres[index], rotations[index]))
-    with pytest.raises(GeometryError):
+    with pytest.raises(GeometryError, match="tangencies miss a rigid body in free flight by"):
         reconstruct_by_tangency(mixed, raw, cameras, FPS, G, voxels=48)
 
 
