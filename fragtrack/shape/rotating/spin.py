@@ -119,19 +119,30 @@ def estimate_spin(rotations: np.ndarray, t_s: np.ndarray) -> SpinEstimate:
     dof = fit.fun.size - 6
     variance = float(fit.fun @ fit.fun / dof) if dof > 0 else float("nan")
     covariance = np.linalg.pinv(fit.jac.T @ fit.jac)[:3, :3] * variance
+    residual = float(np.sqrt(np.mean(np.sum(fit.fun.reshape(-1, 3) ** 2, axis=1))))
+    return spin_of(omega, covariance, residual, len(t))
+
+
+def spin_of(
+    omega: np.ndarray, covariance: np.ndarray, residual_rad: float, frames: int
+) -> SpinEstimate:
+    """The :class:`SpinEstimate` of an angular velocity ω (3,) and its (3, 3) covariance:
+    the rate's uncertainty along ω, the axis's as the RMS angle across it."""
+    omega = np.asarray(omega, dtype=np.float64)
     rate = float(np.linalg.norm(omega))
     axis = omega / rate if rate > 0 else np.full(3, np.nan)
     # across the axis: the covariance's part perpendicular to it, as an angle
-    across = covariance - np.outer(axis, axis) * float(axis @ covariance @ axis)
+    along = float(axis @ covariance @ axis) if rate > 0 else float("nan")
+    across = covariance - np.outer(axis, axis) * along
     return SpinEstimate(
         rate_rad_s=rate,
-        rate_sigma_rad_s=float(np.sqrt(axis @ covariance @ axis)),
+        rate_sigma_rad_s=float(np.sqrt(max(along, 0.0))) if rate > 0 else float("nan"),
         axis=axis,
-        axis_sigma_deg=float(np.degrees(np.sqrt(np.trace(across)) / rate))
+        axis_sigma_deg=float(np.degrees(np.sqrt(max(float(np.trace(across)), 0.0)) / rate))
         if rate > 0
         else float("nan"),
-        residual_rad=float(np.sqrt(np.mean(np.sum(fit.fun.reshape(-1, 3) ** 2, axis=1)))),
-        frames=len(t),
+        residual_rad=residual_rad,
+        frames=frames,
     )
 
 

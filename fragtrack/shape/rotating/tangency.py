@@ -37,7 +37,7 @@ from fragtrack.camera import rig_to_camera
 from fragtrack.config import TangencyConfig
 from fragtrack.errors import GeometryError, InputError
 from fragtrack.records import Camera
-from fragtrack.shape.rotating.spin import SpinEstimate
+from fragtrack.shape.rotating.spin import SpinEstimate, spin_of
 from fragtrack.tracking.free_flight import FreeFlight
 from fragtrack.tracking.frontier import (
     baseline_basis,
@@ -122,21 +122,7 @@ class TangencyMotion:
 
     def spin(self) -> SpinEstimate:
         """Rate and axis of ω with their standard uncertainties."""
-        omega = self.omega_rad_s
-        rate = float(np.linalg.norm(omega))
-        axis = omega / rate if rate > 0 else np.full(3, np.nan)
-        cov = self.covariance[6:, 6:]
-        across = cov - np.outer(axis, axis) * float(axis @ cov @ axis)
-        return SpinEstimate(
-            rate_rad_s=rate,
-            rate_sigma_rad_s=float(np.sqrt(max(float(axis @ cov @ axis), 0.0))),
-            axis=axis,
-            axis_sigma_deg=float(np.degrees(np.sqrt(max(np.trace(across), 0.0)) / rate))
-            if rate > 0
-            else float("nan"),
-            residual_rad=float("nan"),
-            frames=len(self.frames),
-        )
+        return spin_of(self.omega_rad_s, self.covariance[6:, 6:], float("nan"), len(self.frames))
 
 
 @dataclass(frozen=True, eq=False)
@@ -148,10 +134,8 @@ class _Views:
     rays: np.ndarray  # (V, M, 3) unit rays, rig frame
 
 
-def _views(
-    rays_by_frame: list[list[np.ndarray]], slots: np.ndarray, times: np.ndarray
-) -> tuple[_Views, np.ndarray]:
-    """The views of frame slots ``slots`` (both cameras each) and each view's slot."""
+def _views(rays_by_frame: list[list[np.ndarray]], slots: np.ndarray, times: np.ndarray) -> _Views:
+    """The views of frame slots ``slots`` (both cameras each)."""
     rays = [rays_by_frame[s][k] for s in slots for k in range(len(rays_by_frame[s]))]
     slot = np.repeat(slots, [len(rays_by_frame[s]) for s in slots])
     camera = np.concatenate([np.arange(len(rays_by_frame[s])) for s in slots])
@@ -160,7 +144,7 @@ def _views(
     for v, r in enumerate(rays):
         padded[v, : len(r)] = r
         padded[v, len(r) :] = r[0]  # a repeated ray changes neither limit
-    return _Views(times[slot], camera, padded), slot
+    return _Views(times[slot], camera, padded)
 
 
 class _Problem:
@@ -183,17 +167,16 @@ class _Problem:
 
     def geometry(
         self, theta: np.ndarray, v1: np.ndarray, v2: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Object-frame rays (V, M, 3), baselines, towards vectors and the basis of pairs."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Object-frame rays (V, M, 3) of every view, and the (P, 3) baselines and towards
+        vectors (view 1's centre to the object) of the pairs."""
         rotation, centres = self._poses(theta)
         rays = np.einsum("vmk,vkj->vmj", self.views.rays, rotation)
-        b = centres[v2] - centres[v1]
-        towards = -centres[v1]
-        return rays, b, towards, rotation, centres
+        return rays, centres[v2] - centres[v1], -centres[v1]
 
     def usable(self, theta: np.ndarray, conditions: dict[str, float]) -> np.ndarray:
         """Which of all pairs are well conditioned under ``θ``."""
-        rays, b, towards, _, _ = self.geometry(theta, self.v1, self.v2)
+        rays, b, towards = self.geometry(theta, self.v1, self.v2)
         same = self.views.camera[self.v1] == self.views.camera[self.v2]
         ok, _ = pair_conditioning(rays[self.v1], rays[self.v2], b, towards, same, **conditions)
         return ok
@@ -204,7 +187,7 @@ class _Problem:
         """Each pair's (P, 2) smallest and largest ray angles about its baseline in view 1
         and in view 2, the (P, 4) indices of the rays at them (view 1's, then view 2's),
         the (P,) distances from the baselines to the object and the (P,) baseline lengths."""
-        rays, b, towards, _, _ = self.geometry(theta, v1, v2)
+        rays, b, towards = self.geometry(theta, v1, v2)
         e1, e2, distance = baseline_basis(b, towards)
         limits1, index1 = tangent_limits(rays[v1], e1, e2)
         limits2, index2 = tangent_limits(rays[v2], e1, e2)
@@ -277,25 +260,24 @@ def _fit(
     scale_mm: float,
     rounds: int = 3,
     iterations: int = 8,
-) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]:
     """Robust fit of ``θ`` from ``theta``: rounds of damped Gauss–Newton with Huber weights
     (IRLS), the pairs and their tangent rays chosen anew each round.
 
     ``prior`` is ``(θ_prior, σ_prior)`` of ``X₀, V₀``, a Gaussian term: it fixes what the
     tangencies leave free (the position along the spin axis: every point on the axis of a
     body turning about it follows a parabola). Returns ``θ``, the robust cost per pair, the
-    final pairs' view indices, the ray indices at their limits and the Jacobian of their
-    residuals.
+    final pairs' view indices and the Jacobian of their residuals.
     """
     prior_theta, prior_sigma = prior
     information = _prior_information(prior_sigma, scale_mm)
     none = problem.v1[:0]
     v1 = v2 = none
-    index, cost = np.zeros((0, 4), np.int64), np.inf
+    cost = np.inf
     for _ in range(rounds):
         ok = problem.usable(theta, conditions)
         if ok.sum() < 9:
-            return theta, np.inf, none, none, np.zeros((0, 4), np.int64), np.zeros((0, 9))
+            return theta, np.inf, none, none, np.zeros((0, 9))
         v1, v2 = problem.v1[ok], problem.v2[ok]
         r, index, distance = problem.residuals(theta, v1, v2)
         active = problem.active_rays(v1, v2, index)
@@ -330,7 +312,7 @@ def _fit(
         active = problem.active_rays(v1, v2, index)
         cost = float(np.mean(_huber(r.ravel(), scale_mm)))
     _, jac = _jacobian(problem, theta, v1, v2, active, distance)
-    return theta, cost, v1, v2, index, jac
+    return theta, cost, v1, v2, jac
 
 
 def _jacobian(
@@ -449,7 +431,7 @@ def _block_jackknife(
     estimates = []
     for block in blocks:
         kept = np.delete(slots, block)
-        views, _ = _views(rays_by_frame, kept, times)
+        views = _views(rays_by_frame, kept, times)
         refit = _fit(
             _Problem(views, centres, gravity), theta, prior, conditions, scale_mm, rounds=1
         )
@@ -567,7 +549,7 @@ def fit_tangency_motion(
     }
 
     def problem_within(span_s: float, count: int) -> _Problem:
-        views, _ = _views(rays_by_frame, _slots_within(times, span_s, count), times)
+        views = _views(rays_by_frame, _slots_within(times, span_s, count), times)
         return _Problem(views, centres, gravity)
 
     start = prior[0]
@@ -585,7 +567,7 @@ def fit_tangency_motion(
     longest = float(np.max(np.abs(times)))
     while spans[-1] < longest:
         spans.append(min(2.0 * spans[-1], longest))
-    fits: list[tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    fits: list[tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]] = []
     for i, span_s in enumerate(spans):
         problem = problem_within(span_s, config.frames)
         fits = [
@@ -598,7 +580,7 @@ def fit_tangency_motion(
                 f"no candidate motion fits the tangencies within {span_s * 1e3:.1f} ms"
             )
         fits = [f for f in fits if f[1] <= config.keep_cost_ratio * best]
-    theta, _, v1, v2, _, jac = min(fits, key=lambda f: f[1])
+    theta, _, v1, v2, jac = min(fits, key=lambda f: f[1])
     r, _, _ = problem.residuals(theta, v1, v2)
     rms = 1.4826 * float(np.median(np.abs(r)))
     covariance = _covariance(
