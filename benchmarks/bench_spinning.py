@@ -10,7 +10,9 @@ fragments were found turning, and the time of the shape stage per fragment.
 
 Run: ``.venv/bin/python -m benchmarks.bench_spinning [--frames 300] [--fragments 2]
 [--seeds 11,12] [--distances 300,600,900] [--bit-depth 8] [--shapes voronoi_cell,rock]
-[--volumes 905,20000] [--sfm auto|never] [--tangency first|auto|never]``.
+[--volumes 905,20000] [--scenarios rotating,tumbling,clean] [--sfm auto|never]
+[--tangency first|auto|never] [--output FILE.csv]``. The true spin is the mean ``|ω|`` over the
+frames of the fragment's track (a tumbling body's varies).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from scipy.spatial.transform import Rotation
 
 from fragtrack.commands.evaluate import evaluate_archive
 from fragtrack.config import PipelineConfig, SynthConfig
@@ -69,6 +72,21 @@ def _margins(archive: Path, store: ArtifactStore, experiment_id: str) -> dict[in
     return margins
 
 
+def _track_spins(truth_poses: pd.DataFrame, frames_by_fragment: dict[int, np.ndarray]) -> dict:
+    """Per true fragment, its mean ``|ω|`` over the frames its track spans, from the true
+    orientations of consecutive frames (a tumbling body's rate varies)."""
+    spins = {}
+    for fragment_id, frames in frames_by_fragment.items():
+        poses = truth_poses[truth_poses["fragment_id"] == fragment_id].sort_values("frame")
+        poses = poses[poses["frame"].between(frames.min(), frames.max())]
+        if len(poses) < 2:
+            continue
+        quaternions = poses[["qx", "qy", "qz", "qw"]].to_numpy()
+        step = Rotation.from_quat(quaternions[1:]) * Rotation.from_quat(quaternions[:-1]).inv()
+        spins[fragment_id] = float(np.mean(step.magnitude() / np.diff(poses["t_s"].to_numpy())))
+    return spins
+
+
 def _one(root: Path, synth: SynthConfig, config: PipelineConfig) -> tuple[pd.DataFrame, float]:
     archive, store_dir = root / "archive", root / "store"
     synthesize_archive(archive, synth)
@@ -81,9 +99,18 @@ def _one(root: Path, synth: SynthConfig, config: PipelineConfig) -> tuple[pd.Dat
     for result in results:
         experiment = evaluation["experiments"].get(result.experiment_id, {})
         shapes = {int(row["track_id"]): row for row in experiment.get("shape_fragments", [])}
-        truth = read_ground_truth(archive / result.experiment_id).fragments
+        ground_truth = read_ground_truth(archive / result.experiment_id)
+        truth = ground_truth.fragments
         kinds = dict(zip(truth["fragment_id"], truth["shape_kind"], strict=True))
-        spins = dict(zip(truth["fragment_id"], truth["spin_rad_s"], strict=True))
+        tracks = ExperimentStore(store, result.experiment_id).read_tracking().tracks
+        spans = {
+            int(row["fragment_id"]): tracks.loc[
+                tracks["track_id"] == int(row["track_id"]), "frame"
+            ].to_numpy()
+            for row in experiment.get("shape_fragments", [])
+            if int(row["track_id"]) >= 0
+        }
+        spins = _track_spins(ground_truth.poses, spans)
         sizes = dict(zip(truth["fragment_id"], truth["equivalent_diameter_mm"], strict=True))
         fragments = store.read_table(f"{result.experiment_id}/fragments.parquet", FRAGMENTS)
         margins = _margins(archive, store, result.experiment_id)
@@ -155,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--volumes", default="", help="volume range LOW,HIGH in mm³ (default: the generator's)"
     )
+    parser.add_argument("--output", default="", help="write the per-fragment table to this CSV")
     parser.add_argument("--sfm", default="auto", choices=("auto", "never"))
     parser.add_argument("--tangency", default="first", choices=("first", "auto", "never"))
     args = parser.parse_args(argv)
@@ -204,6 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     table = pd.concat(tables, ignore_index=True)
     pd.set_option("display.width", 200)
     print(table.round(3).to_string(index=False))
+    if args.output:
+        table.to_csv(args.output, index=False)
     for scenario, group in table.groupby("scenario"):
         print(
             f"\n{scenario}: {len(group)} fragments; median velocity vector error smoothed "
@@ -219,11 +249,13 @@ def main(argv: list[str] | None = None) -> int:
             f"{group.rigid_margin.min():+.3f} to {group.rigid_margin.max():+.3f} "
             f"({int((group.rigid_margin < 0).sum())} turning)"
         )
-    target = table[(table.scenario == "rotating") & (table.d_eq_mm >= 12.0)]
-    if len(target):
+    for fast in ("rotating", "tumbling"):
+        target = table[(table.scenario == fast) & (table.d_eq_mm >= 12.0)]
+        if not len(target):
+            continue
         spin_ok = target.spin_error_pct.abs() <= 1.0
         print(
-            f"\nrotating, d_eq ≥ 12 mm (issue 14's targets): {len(target)} fragments; free-flight "
+            f"\n{fast}, d_eq ≥ 12 mm (issue 14's targets): {len(target)} fragments; free-flight "
             f"velocity {target.flight_velocity_error_pct.median():.3f} %, speed "
             f"{target.flight_speed_error_pct.median():.3f} %; spin within 1 % "
             f"{int(spin_ok.sum())}/{len(target)}; volume |error| median "

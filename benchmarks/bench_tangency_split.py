@@ -1,12 +1,15 @@
-"""Where the shape stage of a turning fragment spends its time: the tangency fit, then the
-carving and the explained-silhouette check.
+"""Where the shape stage of a turning fragment spends its time: the steady tangency fit,
+then the tumble, the carvings and the explained-silhouette check; and how the steady and the
+tumbling fits compare.
 
-Synthesizes ``rotating`` experiments (as ``bench_spinning`` does), runs them in this process
-with SfM off, then for every track that the turning test finds turning times
-:func:`fit_tangency_motion` alone and :func:`reconstruct_by_tangency` (fit + carving + check);
-their difference, less the check timed again on its result, is the carving.
+Synthesizes ``rotating`` or ``tumbling`` experiments (as ``bench_spinning`` does), runs them in
+this process with SfM off, then for every track that the turning test finds turning times
+:func:`fit_tangency_motion` alone and :func:`reconstruct_by_tangency` (fits + carvings +
+checks); their difference, less the check timed again on its result, is the rest. It prints
+the steady fit's residuals, the chosen model's, and the launch velocity's error of each.
 
-Run: ``.venv/bin/python -m benchmarks.bench_tangency_split [--seeds 15,16] [--distance 450]``.
+Run: ``.venv/bin/python -m benchmarks.bench_tangency_split [--seeds 15,16] [--distance 450]
+[--scenario rotating|tumbling] [--fragments 2] [--keep DIR]``.
 """
 
 from __future__ import annotations
@@ -19,11 +22,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from fragtrack.config import PipelineConfig, SynthConfig
 from fragtrack.errors import GeometryError
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.experiment_store import ExperimentStore
+from fragtrack.io.ground_truth import read_ground_truth
 from fragtrack.io.store import ArtifactStore
 from fragtrack.shape.hull import fragment_hull
 from fragtrack.shape.reconstruct import fragment_inputs
@@ -35,8 +40,28 @@ from fragtrack.steps.track import tracking_cameras
 from fragtrack.synth.archive import synthesize_archive
 
 
+def _launch_error_pct(truth: pd.DataFrame, fragment_id: int, frame: int, velocity) -> float:
+    """The velocity's error against the true one at ``frame``, % of its speed."""
+    row = truth[(truth["fragment_id"] == fragment_id) & (truth["frame"] == frame)]
+    if row.empty:
+        return float("nan")
+    true = row[["vx_mm_s", "vy_mm_s", "vz_mm_s"]].to_numpy()[0]
+    return float(100.0 * np.linalg.norm(velocity - true) / np.linalg.norm(true))
+
+
+def _fragment_of(truth: pd.DataFrame, positions: dict[int, np.ndarray]) -> int:
+    """The true fragment nearest a track's positions."""
+    frame = sorted(positions)[len(positions) // 2]
+    rows = truth[truth["frame"] == frame]
+    distance = np.linalg.norm(
+        rows[["tx_mm", "ty_mm", "tz_mm"]].to_numpy() - positions[frame], axis=1
+    )
+    return int(rows["fragment_id"].iloc[int(np.argmin(distance))])
+
+
 def _split(root: Path, config: PipelineConfig) -> list[tuple[int, float, float, float, str]]:
     experiment = open_experiment(root / "archive" / "exp-000")
+    truth = read_ground_truth(root / "archive" / "exp-000").poses
     outputs = ExperimentStore(ArtifactStore(root / "store"), "exp-000")
     tables = outputs.read_tracking()
     cam_a, cam_b = tracking_cameras(experiment)
@@ -55,9 +80,10 @@ def _split(root: Path, config: PipelineConfig) -> list[tuple[int, float, float, 
         if not margin < 0.0:
             continue
         args = (inputs.contours_by_frame, inputs.positions_mm, cameras, experiment.fps, gravity)
+        fragment_id = _fragment_of(truth, inputs.positions_mm)
         try:
             start = time.perf_counter()
-            fit_tangency_motion(*args, shape.tangency)
+            steady = fit_tangency_motion(*args, shape.tangency)
             fit_s = time.perf_counter() - start
             start = time.perf_counter()
             result = reconstruct_by_tangency(
@@ -82,7 +108,20 @@ def _split(root: Path, config: PipelineConfig) -> list[tuple[int, float, float, 
                 shape.pixel_band_px,
             )
             check_s = time.perf_counter() - start
-            out.append((track_id, fit_s, total_s - fit_s - check_s, check_s, "ok"))
+            motion = result.motion
+            steady_error = _launch_error_pct(
+                truth, fragment_id, steady.reference_frame, steady.velocity_mm_s
+            )
+            kept_error = _launch_error_pct(
+                truth, fragment_id, motion.reference_frame, motion.velocity_mm_s
+            )
+            kept = "tumble" if motion.inertia is not None else "steady"
+            status = (
+                f"steady {steady.rms_mm / steady.pixel_mm:.2f} px, velocity {steady_error:.3f} %;"
+                f" kept {kept} {motion.rms_mm / motion.pixel_mm:.2f} px, velocity "
+                f"{kept_error:.3f} %"
+            )
+            out.append((track_id, fit_s, total_s - fit_s - check_s, check_s, status))
         except GeometryError as exc:
             out.append((track_id, np.nan, np.nan, np.nan, str(exc)))
     return out
@@ -92,6 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", default="15,16")
     parser.add_argument("--distance", type=float, default=450.0)
+    parser.add_argument("--scenario", default="rotating", choices=("rotating", "tumbling"))
+    parser.add_argument("--fragments", type=int, default=2)
+    parser.add_argument("--keep", default="", help="keep the archives and stores under DIR")
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     load = os.getloadavg()[0]
@@ -104,10 +146,10 @@ def main(argv: list[str] | None = None) -> int:
         synth = dataclasses.replace(
             SynthConfig(),
             experiments=1,
-            fragments=2,
+            fragments=args.fragments,
             frames=300,
             size_px=512,
-            scenario="rotating",
+            scenario=args.scenario,
             seed=seed,
             bit_depth=8,
             shape_kinds=("voronoi_cell", "rock", "lumpy", "flake", "shard", "concave"),
@@ -119,13 +161,15 @@ def main(argv: list[str] | None = None) -> int:
             sphere_views=1,
         )
         with tempfile.TemporaryDirectory(prefix="fragtrack-bench-split-") as tmp:
-            root = Path(tmp)
-            synthesize_archive(root / "archive", synth)
-            run_archive_in_process(root / "archive", ArtifactStore(root / "store"), config)
-            for track_id, fit_s, carve_s, check_s, status in _split(root, config):
+            root = Path(args.keep) / f"seed-{seed}" if args.keep else Path(tmp)
+            if not (root / "store").exists():
+                synthesize_archive(root / "archive", synth)
+                run_archive_in_process(root / "archive", ArtifactStore(root / "store"), config)
+            for track_id, fit_s, rest_s, check_s, status in _split(root, config):
                 print(
-                    f"seed {seed} track {track_id}: fit {fit_s:.1f} s, carving {carve_s:.1f} s, "
-                    f"explained-silhouette check {check_s:.1f} s ({status})"
+                    f"seed {seed} track {track_id}: steady fit {fit_s:.1f} s, tumble and "
+                    f"carvings {rest_s:.1f} s, explained-silhouette check {check_s:.1f} s "
+                    f"({status})"
                 )
     print(f"load before {load:.2f}")
     return 0

@@ -44,7 +44,7 @@ class Checked:
                 raise ConfigError(f"is {value!r}", field=name, expected=expected)
 
 
-Scenario = Literal["clean", "overlap", "shadow", "dust", "rotating"]
+Scenario = Literal["clean", "overlap", "shadow", "dust", "rotating", "tumbling"]
 ShapeKind = Literal["voronoi_cell", "rock", "box", "lumpy", "flake", "shard", "concave"]
 """The generator's shape families (:data:`fragtrack.synth.shapes.SHAPE_KINDS`)."""
 
@@ -498,6 +498,9 @@ class TangencyConfig(Checked):
         "max_span_deg": (1, 89),
         "min_baseline_mm": (0, None),
         "min_margin": (None, None),
+        "inertia_axes_sigma_rad": (1e-06, None),
+        "inertia_ratio_sigma": (1e-06, None),
+        "tumble_gain": (0, 1),
     }
 
     mode: Literal["first", "auto", "never"] = "first"
@@ -544,6 +547,16 @@ class TangencyConfig(Checked):
     """The carved body must explain every carved silhouette: its projection may fall short of
     one by at most this fraction of its area beyond the pixel band
     (:func:`fragtrack.shape.rotating.turning.rigid_margin`'s measure)."""
+    tumble: bool = True
+    """Also fit a torque-free tumble (constant angular momentum, :mod:`fragtrack.rigid_body`)
+    from the steady fit and the inertia of the body carved with it."""
+    tumble_gain: float = 0.98
+    """The tumble replaces a steady spin that passes the checks only where its tangency
+    residuals are smaller by this factor (five more parameters lower them by ~0.1 % alone)."""
+    inertia_axes_sigma_rad: float = 0.5
+    inertia_ratio_sigma: float = 0.5
+    """Prior widths of the tumble's principal axes (rad) and log moment ratios about the
+    carved body's: wide, they only hold what the tangencies leave free."""
 
 
 @dataclass(frozen=True)

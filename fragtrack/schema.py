@@ -110,7 +110,7 @@ GT_FRAGMENTS = TableSchema(
         ("density_g_cm3", "float64", "material density"),
         ("mass_g", "float64", "density × volume"),
         ("equivalent_diameter_mm", "float64", "diameter of the sphere of equal volume"),
-        ("spin_rad_s", "float64", "magnitude of the constant angular velocity"),
+        ("spin_rad_s", "float64", "mean magnitude of the angular velocity over the recording"),
         ("mesh_file", "string", "mesh in the object frame, relative to ground_truth/"),
     ),
 )
@@ -395,19 +395,22 @@ FRAGMENTS = TableSchema(
         (
             "spin_source",
             "string",
-            "where the spin comes from: sfm (orientations), tangency (the free-flight fit to the "
-            "epipolar tangencies), silhouettes (their period), or empty",
+            "where the spin comes from: sfm (orientations), tangency (the free-flight fit of a "
+            "steady spin to the epipolar tangencies), tumble (that of a torque-free tumble), "
+            "silhouettes (their period), or empty",
         ),
         (
             "spin_rad_s",
             "float64",
-            "rate of the constant angular velocity (NaN: not measured, e.g. not turning)",
+            "rate of the angular velocity, a tumble's mean over the track (NaN: not measured, "
+            "e.g. not turning)",
         ),
         ("spin_sigma_rad_s", "float64", "standard uncertainty of spin_rad_s"),
         (
             "spin_axis_x",
             "float64",
-            "unit vector of the spin axis, rig frame, right-handed turn (sfm and tangency)",
+            "unit vector of the spin axis, rig frame, right-handed turn (sfm and tangency; a "
+            "tumble's angular momentum)",
         ),
         ("spin_axis_y", "float64", "as spin_axis_x"),
         ("spin_axis_z", "float64", "as spin_axis_x"),

@@ -135,7 +135,7 @@ def reconstruct_one(
             prior=prior,
             hull=hull,
         )
-    if turning and row["spin_source"] not in ("sfm", "tangency"):
+    if turning and row["spin_source"] not in ("sfm", "tangency", "tumble"):
         period = silhouette_period(
             inputs.contours_by_frame, inputs.positions_mm, cameras, experiment.fps
         )
@@ -156,6 +156,12 @@ def reconstruct_one(
                 views=rotating.attempted,
                 residual_px=rotating.reprojection_error_px,
             )
+            if rotating.motion is not None:
+                inertia = rotating.motion.inertia
+                extras["rotation_model"] = "steady" if inertia is None else "tumble"
+                if inertia is not None:
+                    moments = np.linalg.eigvalsh(inertia)
+                    extras["inertia_ratios"] = [float(m / moments[0]) for m in moments]
             if rotating.method == "sfm":
                 extras.update(
                     sfm_camera=rotating.camera_id,

@@ -165,6 +165,7 @@ def plan_experiment(experiment_id: str, config: SynthConfig, seed: int) -> Exper
             hull_vertices_mm=[np.asarray(shape.mesh.vertices) for shape in shapes],
             gap_px=config.clean_gap_px * config.size_px / 1024.0,
             spin_range_rad_s=config.spin_range_rad_s,
+            inertias=[np.asarray(shape.mesh.moment_inertia) for shape in shapes],
         )
     )
     low, high = config.density_range_g_cm3
@@ -318,6 +319,7 @@ def render_background(plan: ExperimentPlan, camera_id: str, index: int) -> np.nd
 
 def fragments_table(plan: ExperimentPlan, mesh_files: list[str]) -> pd.DataFrame:
     """The :data:`fragtrack.schema.GT_FRAGMENTS` table of the plan's fragments."""
+    times = np.arange(plan.config.frames) / plan.config.fps
     rows = []
     for model, trajectory, mesh_file in zip(
         plan.fragments, plan.trajectories, mesh_files, strict=True
@@ -333,7 +335,7 @@ def fragments_table(plan: ExperimentPlan, mesh_files: list[str]) -> pd.DataFrame
                 "density_g_cm3": plan.density_g_cm3,
                 "mass_g": plan.density_g_cm3 * shape.volume_mm3 / 1000.0,
                 "equivalent_diameter_mm": shape.equivalent_diameter_mm,
-                "spin_rad_s": trajectory.spin_rad_s,
+                "spin_rad_s": float(np.mean(np.linalg.norm(trajectory.omegas(times), axis=1))),
                 "mesh_file": mesh_file,
             }
         )
@@ -370,8 +372,11 @@ def poses_table(plan: ExperimentPlan) -> pd.DataFrame:
     for model, trajectory in zip(plan.fragments, plan.trajectories, strict=True):
         positions = trajectory.position(times)
         velocities = trajectory.velocity(times)
-        for frame, t, position, velocity in zip(frames, times, positions, velocities, strict=True):
-            qw, qx, qy, qz = _quaternion(trajectory.rotation(t))
+        rotations = trajectory.rotations(times)
+        for frame, t, position, velocity, rotation in zip(
+            frames, times, positions, velocities, rotations, strict=True
+        ):
+            qw, qx, qy, qz = _quaternion(rotation)
             rows.append(
                 {
                     "experiment_id": plan.experiment_id,

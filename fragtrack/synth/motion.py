@@ -1,17 +1,21 @@
-"""Fragment motion: ballistic flight under gravity with a constant spin.
+"""Fragment motion: ballistic flight under gravity, spinning or tumbling.
 
 The centre of mass follows ``p(t) = p0 + v0 t + ½ g t²`` with ``g`` = :data:`GRAVITY_RIG_MM_S2`
-(+Y of the rig frame); the orientation turns at a constant angular velocity ``ω`` (rig frame):
-``R(t) = exp([ω]ₓ t) R0``. Air drag is neglected (a 0.25 g fragment at 5 m/s loses ~0.6 % of
-its speed in the 40 ms of a 500-frame recording).
+(+Y of the rig frame). The orientation either turns at a constant angular velocity ``ω`` (rig
+frame), ``R(t) = exp([ω]ₓ t) R0`` (a steady spin, as about a principal axis), or, in
+``tumbling``, as a torque-free body of the fragment's own inertia does: constant angular
+momentum, ``ω`` wandering over the body (:mod:`fragtrack.rigid_body`). Air drag is
+neglected (a 0.25 g fragment at 5 m/s loses ~0.6 % of its speed in the 40 ms of a 500-frame
+recording).
 
 Trajectories are planned so that every fragment passes through the working volume in the
 middle of the common field of view at a drawn time; fast fragments enter and leave the view
 during the recording. In ``clean`` the silhouettes of any two fragments also stay at least a
 gap apart in every camera in every frame (:mod:`fragtrack.synth.clearance`): the scenario of
 separated, non-overlapping fragments for background subtraction. Spin by scenario: ``clean``
-none, ``overlap``/``shadow``/``dust`` slow (1–5 rad/s), ``rotating`` fast (100–300 rad/s:
-4–12 rad, i.e. 0.6–1.9 turns, in 500 frames at 12,500 fps; 0.5–1.4° per frame). Fragments
+none, ``overlap``/``shadow``/``dust`` slow (1–5 rad/s), ``rotating`` and ``tumbling`` fast
+(100–300 rad/s at ``t = 0``: 4–12 rad, i.e. 0.6–1.9 turns, in 500 frames at 12,500 fps;
+0.5–1.4° per frame). Fragments
 never interpenetrate: the bounding spheres of any two stay apart for the whole recording.
 """
 
@@ -25,6 +29,7 @@ import numpy as np
 from fragtrack.camera import project
 from fragtrack.errors import GeometryError, InputError
 from fragtrack.records import Rig
+from fragtrack.rigid_body import check_inertia, torque_free_motion
 from fragtrack.synth.clearance import Outline, hull, outline, separation_px
 from fragtrack.synth.rig import GRAVITY_RIG_MM_S2, rotation_about
 from fragtrack.synth.shapes import random_rotation
@@ -35,7 +40,9 @@ SPIN_RANGES_RAD_S: dict[str, tuple[float, float]] = {
     "shadow": (1.0, 5.0),
     "dust": (1.0, 5.0),
     "rotating": (100.0, 300.0),
+    "tumbling": (100.0, 300.0),
 }
+FAST_SCENARIOS = ("rotating", "tumbling")
 SCENARIOS = tuple(SPIN_RANGES_RAD_S)
 _CLEARANCE_MM = 1.0
 _MAX_TRIES = 200
@@ -55,7 +62,7 @@ _ICOSAHEDRON = np.array(
 
 @dataclass(frozen=True, eq=False)
 class Trajectory:
-    """Ballistic motion of one fragment's centre of mass with a constant spin.
+    """Ballistic motion of one fragment's centre of mass, spinning or tumbling.
 
     Attributes
     ----------
@@ -66,9 +73,12 @@ class Trajectory:
     rotation0 : (3, 3) ndarray
         ``rig_from_object`` rotation at ``t = 0``.
     omega_rad_s : (3,) ndarray
-        Constant angular velocity in the rig frame.
+        Angular velocity at ``t = 0`` in the rig frame; constant unless ``inertia`` is given.
     gravity_mm_s2 : (3,) ndarray
         Acceleration of the centre of mass.
+    inertia : (3, 3) ndarray or None
+        Inertia tensor in the object frame (any scale): the body turns torque-free. ``None``:
+        a steady spin at ``omega_rad_s``.
     """
 
     position0_mm: np.ndarray
@@ -76,10 +86,26 @@ class Trajectory:
     rotation0: np.ndarray
     omega_rad_s: np.ndarray
     gravity_mm_s2: np.ndarray
+    inertia: np.ndarray | None = None
 
     @property
     def spin_rad_s(self) -> float:
+        """``|ω|`` at ``t = 0``."""
         return float(np.linalg.norm(self.omega_rad_s))
+
+    def rotations(self, t_s: np.ndarray) -> np.ndarray:
+        """(N, 3, 3) ``rig_from_object`` rotations at the (N,) times ``t_s``."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
+        if self.inertia is not None:
+            return torque_free_motion(self.omega_rad_s, self.inertia, t, self.rotation0)[0]
+        return np.stack([self.rotation(float(ti)) for ti in t]) if len(t) else np.zeros((0, 3, 3))
+
+    def omegas(self, t_s: np.ndarray) -> np.ndarray:
+        """(N, 3) angular velocity (rig frame) at the (N,) times ``t_s``."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=np.float64))
+        if self.inertia is not None:
+            return torque_free_motion(self.omega_rad_s, self.inertia, t, self.rotation0)[1]
+        return np.tile(self.omega_rad_s, (len(t), 1))
 
     def position(self, t_s: np.ndarray) -> np.ndarray:
         """(N, 3) centre of mass at the (N,) times ``t_s``."""
@@ -96,6 +122,8 @@ class Trajectory:
         spin = self.spin_rad_s
         if spin == 0.0:
             return self.rotation0.copy()
+        if self.inertia is not None:
+            return self.rotations(np.array([t_s]))[0]
         return rotation_about(self.omega_rad_s, spin * float(t_s)) @ self.rotation0
 
     def rig_from_object(self, t_s: float) -> np.ndarray:
@@ -138,6 +166,7 @@ def plan_trajectories(
     hull_vertices_mm: list[np.ndarray] | None = None,
     gap_px: float = 8.0,
     spin_range_rad_s: tuple[float, float] | None = None,
+    inertias: list[np.ndarray] | None = None,
 ) -> list[Trajectory]:
     """Plan one trajectory per fragment.
 
@@ -181,6 +210,9 @@ def plan_trajectories(
         Smallest distance between two silhouettes in either camera (``clean``), pixels.
     spin_range_rad_s : (2,) tuple of float, optional
         Spin rates drawn uniformly; default :data:`SPIN_RANGES_RAD_S` of the scenario.
+    inertias : list of (3, 3) ndarray, optional
+        Each fragment's inertia tensor in its object frame; required in ``tumbling``, where
+        each turns torque-free from a random angular velocity.
 
     Returns
     -------
@@ -198,13 +230,21 @@ def plan_trajectories(
     low, high = speed_range_m_s
     if not 0 < low <= high:
         raise InputError(f"is {speed_range_m_s}", field="speed_range_m_s", expected="0 < lo ≤ hi")
-    if scenario == "rotating":
+    if scenario in FAST_SCENARIOS:
         high = max(low, min(high, 1.5))
     spin_low, spin_high = spin_range_rad_s or SPIN_RANGES_RAD_S[scenario]
     if not 0 <= spin_low <= spin_high:
         raise InputError(
             f"is {(spin_low, spin_high)}", field="spin_range_rad_s", expected="0 ≤ lo ≤ hi"
         )
+    if scenario == "tumbling":
+        if inertias is None or len(inertias) != len(radii_mm):
+            raise InputError(
+                f"has {0 if inertias is None else len(inertias)} entries",
+                field="inertias",
+                expected=f"one inertia tensor per fragment ({len(radii_mm)}) in tumbling",
+            )
+        inertias = [check_inertia(inertia, field="inertias") for inertia in inertias]
     centre = np.asarray(working_point_mm, dtype=np.float64)
     if scenario == "clean":
         if int(frames) != frames or frames < 1:
@@ -257,6 +297,7 @@ def plan_trajectories(
                 rotation0=random_rotation(rng),
                 omega_rad_s=spin * axis_spin / np.linalg.norm(axis_spin),
                 gravity_mm_s2=GRAVITY_RIG_MM_S2.copy(),
+                inertia=inertias[index] if scenario == "tumbling" else None,
             )
             clear = all(
                 _min_distance(candidate, other, duration_s) > radius + radii_mm[j] + _CLEARANCE_MM

@@ -20,6 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from fragtrack.config import TangencyConfig
 from fragtrack.errors import GeometryError, InputError
+from fragtrack.rigid_body import torque_free_motion
 from fragtrack.shape.rotating.tangency import fit_tangency_motion
 from fragtrack.shape.rotating.tangency_shape import reconstruct_by_tangency
 from fragtrack.synth.shapes import rock
@@ -122,3 +123,66 @@ def test_bad_input_is_named(scene):
         fit_tangency_motion(
             contours, raw, cameras, FPS, G, dataclasses.replace(TangencyConfig(), min_frames=99)
         )
+
+
+@pytest.fixture(scope="module")
+def tumbling_scene():
+    """A flattened, elongated rock (principal moments ~1 : 1.9 : 2.3) tumbling torque-free
+    from 300 rad/s about an axis far from its principal ones: ω swings over the body
+    (tens of degrees in the track) while the angular momentum stays put."""
+    cameras = {"cam0": asymmetric_cam0(), "cam1": asymmetric_cam1()}
+    mesh = rock(np.random.default_rng(5), 4000.0).mesh.copy()
+    mesh.apply_transform(np.diag([1.6, 1.0, 0.7, 1.0]))
+    mesh.apply_translation(-mesh.center_mass)
+    frames = sorted({MIDDLE + s * o for o in OFFSETS for s in (-1, 1)})
+    t = (np.asarray(frames) - MIDDLE) / FPS
+    start = np.array([3.0, -1.0, 300.0])
+    velocity = np.array([-700.0, 400.0, 300.0])
+    rotation0 = Rotation.from_rotvec([-0.5, 0.9, 0.3]).as_matrix()
+    rotations, omegas = torque_free_motion(OMEGA, mesh.moment_inertia, t, rotation0)
+    centres = start + velocity * t[:, None] + 0.5 * G * t[:, None] ** 2
+    contours = _contours(cameras, mesh, frames, centres, rotations)
+    raw = centres + np.einsum("nij,j->ni", rotations, np.array([0.5, 0.7, -0.4]))
+    truth = {"rotations": rotations, "omegas": omegas, "rotation0": rotation0}
+    return (
+        cameras,
+        mesh,
+        frames,
+        centres,
+        velocity,
+        contours,
+        dict(zip(frames, raw, strict=True)),
+        truth,
+    )
+
+
+def test_a_tumble_is_fitted_where_a_steady_spin_misses(tumbling_scene):
+    cameras, mesh, _, centres, velocity, contours, raw, truth = tumbling_scene
+    swing = np.degrees(
+        np.arccos(truth["omegas"] @ OMEGA / 300.0 / np.linalg.norm(truth["omegas"], axis=1))
+    )
+    assert swing.max() > 20.0  # the scene does tumble
+    steady = fit_tangency_motion(contours, raw, cameras, FPS, G)
+    result = reconstruct_by_tangency(contours, raw, cameras, FPS, G, voxels=64)
+    motion = result.motion
+    assert motion.inertia is not None and motion.covariance.shape == (14, 14)
+    assert motion.rms_mm < 0.5 * steady.rms_mm
+    assert np.linalg.norm(motion.velocity_mm_s - velocity) / np.linalg.norm(velocity) < 0.003
+    assert np.max(np.linalg.norm(result.centres_rig_mm - centres, axis=1)) < 0.3
+    # the object frame has the rig's axes at the reference frame
+    relative = np.einsum("nij,kj->nik", truth["rotations"], truth["rotation0"])
+    error = Rotation.from_matrix(np.einsum("nji,njk->nik", result.rig_from_object, relative))
+    assert np.degrees(error.magnitude()).max() < 1.0
+    mean_rate = float(np.mean(np.linalg.norm(truth["omegas"], axis=1)))
+    assert abs(result.spin_rad_s / mean_rate - 1.0) < 0.01
+    # the fitted inertia's ratios are the body's (only ratios are observable)
+    fitted = np.linalg.eigvalsh(motion.inertia)
+    true = np.linalg.eigvalsh(mesh.moment_inertia)
+    assert fitted / fitted[0] == pytest.approx(true / true[0], rel=0.1)
+    assert 0.98 * mesh.volume < result.mesh.volume < 1.05 * mesh.convex_hull.volume
+
+
+def test_a_steady_spin_is_not_taken_for_a_tumble(scene):
+    cameras, _, _, _, _, contours, raw = scene
+    result = reconstruct_by_tangency(contours, raw, cameras, FPS, G, voxels=48)
+    assert result.motion.inertia is None  # the steady fit's tangencies are as good

@@ -33,6 +33,7 @@ VARIANTS = {
     "shadow": {"bit_depth": 8},
     "dust": {"bit_depth": 16},
     "rotating": {"cameras": 1},
+    "tumbling": {"bit_depth": 8},
 }
 
 
@@ -135,7 +136,7 @@ def test_masks_match_projections_and_images(archives: dict, scenario: str) -> No
                 contrast = np.median(background[inside] - image[inside]) / full_scale
                 assert contrast > (0.05 if scenario == "dust" else 0.15)
             outside = cv2.dilate((mask > 0).astype(np.uint8), np.ones((9, 9))) == 0
-            if scenario in ("clean", "rotating", "overlap"):
+            if scenario in ("clean", "rotating", "tumbling", "overlap"):
                 # away from fragments a frame is the background plus noise
                 residual = (image[outside] - background[outside]) / full_scale
                 assert abs(np.median(residual)) < 0.002

@@ -14,6 +14,10 @@ FRAMES = 500
 DURATION = FRAMES / FPS
 
 
+INERTIA = np.array([[1.0, 0.1, 0.0], [0.1, 2.2, 0.3], [0.0, 0.3, 2.9]])
+"""An asymmetric body's inertia, its principal axes off the object frame's."""
+
+
 def _plan(scenario: str, radii: list[float], seed: int = 3) -> list:
     rng = np.random.default_rng(seed)
     rig = make_rig(np.random.default_rng(seed + 100))
@@ -24,6 +28,7 @@ def _plan(scenario: str, radii: list[float], seed: int = 3) -> list:
         scenario=scenario,
         duration_s=DURATION,
         working_point_mm=working_point(300.0),
+        inertias=[INERTIA * r * r for r in radii],
     )
 
 
@@ -63,6 +68,37 @@ def test_rotation_turns_at_the_spin_rate() -> None:
     assert angle / dt == pytest.approx(trajectory.spin_rad_s, rel=1e-6)
     assert 100.0 <= trajectory.spin_rad_s <= 300.0
     assert np.allclose(trajectory.rotation(0.3) @ trajectory.rotation(0.3).T, np.eye(3))
+
+
+def test_tumbling_keeps_the_angular_momentum_not_omega() -> None:
+    trajectory = _plan("tumbling", [8.0])[0]
+    times = np.linspace(0.0, DURATION, 101)
+    rotations = trajectory.rotations(times)
+    omegas = trajectory.omegas(times)
+    inertia = trajectory.inertia
+    momentum = np.einsum("nij,jk,nlk,nl->ni", rotations, inertia, rotations, omegas)
+    assert np.allclose(momentum, momentum[0], rtol=0, atol=1e-8 * np.linalg.norm(momentum[0]))
+    turn = np.degrees(np.arccos(omegas @ omegas[0] / np.linalg.norm(omegas, axis=1) ** 2))
+    assert turn.max() > 5.0  # ω wanders: not a steady spin
+    assert trajectory.spin_rad_s == pytest.approx(np.linalg.norm(omegas[0]))
+    # the angular velocity is the derivative of the orientation
+    dt = 1e-7
+    step = trajectory.rotation(0.3 * DURATION + dt) @ trajectory.rotation(0.3 * DURATION).T
+    rate = np.array([step[2, 1], step[0, 2], step[1, 0]]) / dt
+    assert rate == pytest.approx(trajectory.omegas(np.array([0.3 * DURATION]))[0], rel=1e-4)
+
+
+def test_tumbling_needs_the_inertias() -> None:
+    rng = np.random.default_rng(0)
+    with pytest.raises(InputError, match="inertias"):
+        plan_trajectories(
+            rng,
+            make_rig(rng),
+            [8.0],
+            scenario="tumbling",
+            duration_s=DURATION,
+            working_point_mm=working_point(300.0),
+        )
 
 
 def test_no_two_fragments_collide() -> None:

@@ -532,7 +532,8 @@ def rotating_row(
     finite = np.isfinite(mass) and np.isfinite(speed_mm_s)
     row["kinetic_energy_j"] = float(kinetic_energy_j(mass, speed_mm_s)) if finite else np.nan
     row["mesh_file"] = f"meshes/{int(track_id)}.glb"
-    row.update(spin_columns(result.spin, source=result.method))
+    tumble = result.motion is not None and result.motion.inertia is not None
+    row.update(spin_columns(result.spin, source="tumble" if tumble else result.method))
     return row
 
 

@@ -2,16 +2,19 @@
 
 :mod:`fragtrack.tracking.frontier` places a fragment that only translates by its epipolar
 tangencies. A turning one also does, once its rotation is part of the model. In free flight
-its centre of mass follows a parabola under gravity and, over the milliseconds of a track, it
-turns at a constant angular velocity ω (rig frame; exact for a spin about a principal axis):
+its centre of mass follows a parabola under gravity and it turns torque-free: a steady spin at
+a constant angular velocity ω (rig frame; exact for a spin about a principal axis) or, in
+general, a tumble at constant angular momentum (:mod:`fragtrack.rigid_body`):
 
-    ``X(t) = X₀ + V₀ t + ½ g t²``,   ``R(t) = exp([ω]ₓ t)``   (``t`` from the reference frame).
+    ``X(t) = X₀ + V₀ t + ½ g t²``,   ``R(t) = exp([ω]ₓ t)`` or Euler's equations from ``ω(0)``
+    (``t`` from the reference frame).
 
 In the object frame (rig axes at the reference frame, origin at the centre of mass), camera
 ``k`` at time ``tᵢ`` has its centre at ``Rᵢᵀ (C_k − Xᵢ)`` and its rays turned by ``Rᵢᵀ``. Any
 two views of different instants then have a baseline, and the two outermost planes through it
 that touch the object must be both views' outer epipolar tangents (the frontier's residuals,
-mm at the object). The nine parameters ``(X₀, V₀, ω)`` are fitted to the tangencies of many
+mm at the object). The nine parameters ``(X₀, V₀, ω)`` of a steady spin (five more for a tumble: the
+inertia's principal axes and two ratios of its moments) are fitted to the tangencies of many
 views of both cameras (robust least squares). Only the centre of mass follows a parabola while
 the body turns, so the fit places the centre of mass itself, which the silhouette centroids
 cannot (they wobble with the spin), and it gives the spin, the poses to carve with, and their
@@ -21,11 +24,13 @@ The tangencies depend on ω with many local minima over a track that turns sever
 the fit grows in time: a grid of ω (directions × rates) on a window short enough that the
 fastest rate turns about one radian, local fits of the best few candidates, then the window
 doubled about the reference frame, each fit started from the last, until it covers the
-track; the candidate with the smallest robust cost wins.
+track; the candidate with the smallest robust cost wins. A tumble is fitted the same way,
+from a steady fit and the inertia of the body carved with it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -37,6 +42,7 @@ from fragtrack.camera import rig_to_camera
 from fragtrack.config import TangencyConfig
 from fragtrack.errors import GeometryError, InputError
 from fragtrack.records import Camera
+from fragtrack.rigid_body import integrate_motion
 from fragtrack.shape.rotating.spin import SpinEstimate, spin_of
 from fragtrack.tracking.free_flight import FreeFlight
 from fragtrack.tracking.frontier import (
@@ -59,11 +65,11 @@ class TangencyMotion:
         Frame of ``t = 0``: the object frame has the rig's axes there.
     fps : float
     position_mm, velocity_mm_s, omega_rad_s : (3,) ndarray
-        ``X₀``, ``V₀`` and ω (rig frame).
+        ``X₀``, ``V₀`` and ω at the reference frame (rig frame).
     gravity_mm_s2 : (3,) ndarray
-    covariance : (9, 9) ndarray
-        Of ``(X₀, V₀, ω)``: robust (clustered by view, since one contour's noise enters all
-        its pairs).
+    covariance : (9, 9) or (14, 14) ndarray
+        Of ``(X₀, V₀, ω)`` (and of a tumble's inertia parameters): robust (clustered by view,
+        since one contour's noise enters all its pairs).
     rms_mm : float
         Robust scale of the tangency residuals (mm at the object).
     pixel_mm : float
@@ -72,6 +78,12 @@ class TangencyMotion:
         Pairs of views in the final fit.
     frames : (K,) ndarray of int
         Frames whose views made the final fit.
+    inertia : (3, 3) ndarray or None
+        A tumble's fitted inertia tensor in the object frame, of unknown scale (only the
+        ratios of its moments act on the rotation); ``None`` for a steady spin.
+    stages : tuple of (float, float)
+        Each window of the growing fit: its half-length (s) and the best fit's robust
+        residual scale (mm): where a steady spin stops explaining a tumble.
     """
 
     reference_frame: int
@@ -85,6 +97,8 @@ class TangencyMotion:
     pixel_mm: float
     pairs: int
     frames: np.ndarray
+    inertia: np.ndarray | None = None
+    stages: tuple[tuple[float, float], ...] = ()
 
     def times_s(self, frames: np.ndarray) -> np.ndarray:
         """Times of frames from the reference frame."""
@@ -99,8 +113,17 @@ class TangencyMotion:
 
     def rotations(self, frames: np.ndarray) -> np.ndarray:
         """(N, 3, 3) ``rig_from_object`` at the frames."""
-        t = self.times_s(frames)
+        t = np.atleast_1d(self.times_s(frames))
+        if self.inertia is not None:
+            return integrate_motion(self.omega_rad_s, self.inertia, t)[0]
         return Rotation.from_rotvec(np.outer(t, self.omega_rad_s)).as_matrix().reshape(-1, 3, 3)
+
+    def omegas(self, frames: np.ndarray) -> np.ndarray:
+        """(N, 3) angular velocity at the frames (rig frame)."""
+        t = np.atleast_1d(self.times_s(frames))
+        if self.inertia is not None:
+            return integrate_motion(self.omega_rad_s, self.inertia, t)[1]
+        return np.tile(self.omega_rad_s, (len(t), 1))
 
     def free_flight(self, t0_s: float, reference_t_s: float) -> FreeFlight:
         """The fit as a :class:`~fragtrack.tracking.free_flight.FreeFlight` at launch time
@@ -121,8 +144,19 @@ class TangencyMotion:
         )
 
     def spin(self) -> SpinEstimate:
-        """Rate and axis of ω with their standard uncertainties."""
-        return spin_of(self.omega_rad_s, self.covariance[6:, 6:], float("nan"), len(self.frames))
+        """Rate and axis of ω with their standard uncertainties. A tumble's rate is the mean
+        ``|ω|`` over the fitted frames and its axis the angular momentum's, which stays put;
+        their uncertainties are those of ω at the reference frame."""
+        covariance = self.covariance[6:9, 6:9]
+        if self.inertia is None:
+            return spin_of(self.omega_rad_s, covariance, float("nan"), len(self.frames))
+        momentum = self.inertia @ self.omega_rad_s
+        axis = spin_of(momentum, self.inertia @ covariance @ self.inertia.T, float("nan"), 0)
+        rate = spin_of(self.omega_rad_s, covariance, float("nan"), len(self.frames))
+        mean_rate = float(np.mean(np.linalg.norm(self.omegas(self.frames), axis=1)))
+        return dataclasses.replace(
+            rate, rate_rad_s=mean_rate, axis=axis.axis, axis_sigma_deg=axis.axis_sigma_deg
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -147,20 +181,61 @@ def _views(rays_by_frame: list[list[np.ndarray]], slots: np.ndarray, times: np.n
     return _Views(times[slot], camera, padded)
 
 
-class _Problem:
-    """Tangency residuals of a set of views under a motion ``θ = (X₀, V₀, ω)``."""
+Inertia = tuple[np.ndarray, np.ndarray]
+"""A tumble's starting inertia: (3, 3) principal axes (columns) and (3,) second moments of
+the mass about them (``sᵢ = Σ I / 2 − Iᵢ``)."""
 
-    def __init__(self, views: _Views, centres: np.ndarray, gravity: np.ndarray) -> None:
+
+def _second_moments(moments: np.ndarray) -> np.ndarray:
+    """The (3,) second moments ``∫ xᵢ² dm`` of principal moments of inertia ``Iᵢ``, scaled
+    to a largest of 1 and kept positive."""
+    second = 0.5 * np.sum(moments) - moments
+    second = second / np.max(second)
+    return np.maximum(second, 1e-6)
+
+
+def _inertia(theta: np.ndarray, start: Inertia) -> np.ndarray:
+    """The inertia tensor of a tumble's ``θ``: ``A diag(Σs − s) Aᵀ`` with
+    ``A = exp([a]ₓ) axes`` and second moments ``s = s₀ · exp(0, q₁, q₂)``,
+    ``(a, q) = θ[9:14]``. Any ``θ`` gives the inertia of some body (a tensor of moments
+    ``Iᵢ = sⱼ + sₖ`` obeys the triangle inequality)."""
+    axes, second = start
+    turned = Rotation.from_rotvec(theta[9:12]).as_matrix() @ axes
+    scaled = second * np.exp(np.concatenate([[0.0], theta[12:14]]))
+    return (turned * (np.sum(scaled) - scaled)) @ turned.T
+
+
+class _Problem:
+    """Tangency residuals of a set of views under a motion ``θ = (X₀, V₀, ω)`` of a steady
+    spin or, given ``inertia`` (the start of :func:`_inertia`), ``θ = (X₀, V₀, ω, a, q)`` of
+    a tumble."""
+
+    def __init__(
+        self,
+        views: _Views,
+        centres: np.ndarray,
+        gravity: np.ndarray,
+        inertia: Inertia | None = None,
+    ) -> None:
         self.views = views
         self.centres = centres
         self.gravity = gravity
+        self.inertia = inertia
+        self.size = 9 if inertia is None else 14
+        self.instants, self.instant = np.unique(views.times, return_inverse=True)
         v1, v2 = np.triu_indices(len(views.times), 1)
         different = views.times[v1] != views.times[v2]  # one instant's pair says nothing
         self.v1, self.v2 = v1[different], v2[different]
 
+    def _rotations(self, theta: np.ndarray) -> np.ndarray:
+        if self.inertia is None:
+            return Rotation.from_rotvec(np.outer(self.views.times, theta[6:9])).as_matrix()
+        inertia = _inertia(theta, self.inertia)
+        return integrate_motion(theta[6:9], inertia, self.instants)[0][self.instant]
+
     def _poses(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = self.views.times
-        rotation = Rotation.from_rotvec(np.outer(t, theta[6:9])).as_matrix()
+        rotation = self._rotations(theta)
         position = theta[:3] + np.outer(t, theta[3:6]) + 0.5 * np.outer(t * t, self.gravity)
         centres = np.einsum("vji,vj->vi", rotation, self.centres[self.views.camera] - position)
         return rotation, centres
@@ -249,7 +324,7 @@ class _Problem:
         return (angles[:, :2] - angles[:, 2:]) * distance[:, None]
 
 
-_STEPS = np.array([1e-3] * 3 + [1e-1] * 3 + [1e-2] * 3)  # mm, mm/s, rad/s
+_STEPS = np.array([1e-3] * 3 + [1e-1] * 3 + [1e-2] * 3 + [1e-4] * 5)  # mm, mm/s, rad/s, 1
 
 
 def _fit(
@@ -264,10 +339,10 @@ def _fit(
     """Robust fit of ``θ`` from ``theta``: rounds of damped Gauss–Newton with Huber weights
     (IRLS), the pairs and their tangent rays chosen anew each round.
 
-    ``prior`` is ``(θ_prior, σ_prior)`` of ``X₀, V₀``, a Gaussian term: it fixes what the
-    tangencies leave free (the position along the spin axis: every point on the axis of a
-    body turning about it follows a parabola). Returns ``θ``, the robust cost per pair, the
-    final pairs' view indices and the Jacobian of their residuals.
+    ``prior`` is ``(θ_prior, σ_prior)``, a Gaussian term (``σ = inf``: none): it fixes what
+    the tangencies leave free (the position along the spin axis: every point on the axis of
+    a body turning steadily about it follows a parabola). Returns ``θ``, the robust cost
+    per pair, the final pairs' view indices and the Jacobian of their residuals.
     """
     prior_theta, prior_sigma = prior
     information = _prior_information(prior_sigma, scale_mm)
@@ -277,7 +352,7 @@ def _fit(
     for _ in range(rounds):
         ok = problem.usable(theta, conditions)
         if ok.sum() < 9:
-            return theta, np.inf, none, none, np.zeros((0, 9))
+            return theta, np.inf, none, none, np.zeros((0, problem.size))
         v1, v2 = problem.v1[ok], problem.v2[ok]
         r, index, distance = problem.residuals(theta, v1, v2)
         active = problem.active_rays(v1, v2, index)
@@ -323,11 +398,11 @@ def _jacobian(
     active: np.ndarray,
     distance: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The residuals (2P,) at ``θ`` and their (2P, 9) derivatives, forward differences with
+    """The residuals (2P,) at ``θ`` and their (2P, n) derivatives, forward differences with
     the tangent rays held."""
     base = problem.active_residuals(theta, v1, v2, active, distance).ravel()
-    jac = np.empty((len(base), 9))
-    for j in range(9):
+    jac = np.empty((len(base), len(theta)))
+    for j in range(len(theta)):
         step = theta.copy()
         step[j] += _STEPS[j]
         jac[:, j] = (
@@ -394,10 +469,11 @@ def _covariance(
     ``information`` (in the residuals' units) is in both bread and meat, so what the
     tangencies leave free keeps the prior's variance."""
     r = r.ravel()
+    size = jac.shape[1]
     weights = np.minimum(1.0, scale_mm / np.maximum(np.abs(r), 1e-12))  # Huber's
     bread = np.linalg.pinv(jac.T @ (jac * weights[:, None]) + information)
-    scores = (jac * (weights * r)[:, None]).reshape(len(v1), 2, 9).sum(axis=1)  # per pair
-    per_view = np.zeros((views, 9))
+    scores = (jac * (weights * r)[:, None]).reshape(len(v1), 2, size).sum(axis=1)  # per pair
+    per_view = np.zeros((views, size))
     np.add.at(per_view, v1, scores)
     np.add.at(per_view, v2, scores)
     meat = per_view.T @ per_view - scores.T @ scores  # each pair sits in two clusters
@@ -405,10 +481,8 @@ def _covariance(
 
 
 def _prior_information(prior_sigma: np.ndarray, scale_mm: float) -> np.ndarray:
-    """The prior's (9, 9) information in the residuals' units (none on ω)."""
-    information = np.zeros((9, 9))
-    information[:6, :6] = np.diag((scale_mm / prior_sigma[:6]) ** 2)
-    return information
+    """The prior's (n, n) information in the residuals' units (none where ``σ = inf``)."""
+    return np.diag((scale_mm / prior_sigma) ** 2)
 
 
 def _block_jackknife(
@@ -422,8 +496,9 @@ def _block_jackknife(
     conditions: dict[str, float],
     scale_mm: float,
     config: TangencyConfig,
+    inertia: Inertia | None,
 ) -> np.ndarray:
-    """(9, 9) delete-a-block jackknife covariance of ``θ``: the fit again without each of
+    """(n, n) delete-a-block jackknife covariance of ``θ``: the fit again without each of
     ``jackknife_blocks`` runs of consecutive frames. Contour errors that depend on the body's
     orientation are alike in neighbouring frames, which the per-view sandwich takes for
     independent; the spread over blocks sees them."""
@@ -433,12 +508,12 @@ def _block_jackknife(
         kept = np.delete(slots, block)
         views = _views(rays_by_frame, kept, times)
         refit = _fit(
-            _Problem(views, centres, gravity), theta, prior, conditions, scale_mm, rounds=1
+            _Problem(views, centres, gravity, inertia), theta, prior, conditions, scale_mm, rounds=1
         )
         if np.isfinite(refit[1]):
             estimates.append(refit[0])
     if len(estimates) < 3:
-        return np.full((9, 9), np.nan)
+        return np.full((len(theta), len(theta)), np.nan)
     estimates = np.asarray(estimates)
     deviation = estimates - estimates.mean(axis=0)
     count = len(estimates)
@@ -470,6 +545,10 @@ def fit_tangency_motion(
     fps: float,
     gravity_mm_s2: np.ndarray,
     config: TangencyConfig | None = None,
+    *,
+    start: TangencyMotion | None = None,
+    inertia: np.ndarray | None = None,
+    max_span_s: float | None = None,
 ) -> TangencyMotion:
     """Fit a turning fragment's free flight to its epipolar tangencies (module docstring).
 
@@ -485,11 +564,18 @@ def fit_tangency_motion(
     gravity_mm_s2 : (3,) ndarray
         Gravity in the rig frame.
     config : TangencyConfig, optional
+    start, inertia : TangencyMotion and (3, 3) ndarray, optional
+        Fit a tumble instead of a steady spin: from the steady fit ``start`` of the same
+        views and the inertia tensor (object frame) of the body carved with it.
+    max_span_s : float, optional
+        Grow the window only this far from the reference frame (s): the fit of the frames
+        where a steady spin still holds.
 
     Raises
     ------
     InputError
-        Not two cameras, or a frame rate or gravity that is not finite.
+        Not two cameras, a frame rate or gravity that is not finite, or only one of
+        ``start`` and ``inertia``.
     GeometryError
         Too few frames with both silhouettes, or no candidate motion fits.
     """
@@ -501,6 +587,12 @@ def fit_tangency_motion(
     gravity = np.asarray(gravity_mm_s2, dtype=np.float64)
     if gravity.shape != (3,) or not np.all(np.isfinite(gravity)):
         raise InputError(f"is {gravity_mm_s2!r}", field="gravity_mm_s2", expected="(3,) finite")
+    if (start is None) != (inertia is None):
+        raise InputError(
+            "is given without its partner",
+            field="start" if start is not None else "inertia",
+            expected="both a steady fit and the inertia for a tumble, or neither",
+        )
     ids = list(cameras)
     frames = np.array(
         sorted(
@@ -518,6 +610,12 @@ def fit_tangency_motion(
             f"{config.min_frames}"
         )
     reference = int(frames[len(frames) // 2])
+    if start is not None and start.reference_frame != reference:
+        raise InputError(
+            f"has reference frame {start.reference_frame}",
+            field="start",
+            expected=f"a fit of the same frames (reference frame {reference})",
+        )
     times = (frames - reference) / float(fps)
     points = np.stack([np.asarray(positions_mm[int(f)], np.float64) for f in frames])
     x0, v0 = _positions_parabola(times, points, gravity)
@@ -538,10 +636,27 @@ def fit_tangency_motion(
     size_mm = extent_px * pixel_mm
     scale_mm = config.huber_px * pixel_mm
     duration = float(times[-1] - times[0])
-    prior = (
-        np.concatenate([x0, v0, np.zeros(3)]),
-        np.concatenate([np.full(3, 0.5 * size_mm), np.full(3, size_mm / duration)]),
+    prior_sigma = np.concatenate(
+        [np.full(3, 0.5 * size_mm), np.full(3, size_mm / duration), np.full(3, np.inf)]
     )
+    start_inertia: Inertia | None = None
+    if inertia is not None:
+        moments, axes = np.linalg.eigh(np.asarray(inertia, dtype=np.float64))
+        if not moments[0] > 0:
+            raise InputError(
+                f"has principal moments {moments.tolist()}",
+                field="inertia",
+                expected="a positive definite inertia tensor",
+            )
+        start_inertia = (axes, _second_moments(moments))
+        prior_sigma = np.concatenate(
+            [
+                prior_sigma,
+                np.full(3, config.inertia_axes_sigma_rad),
+                np.full(2, config.inertia_ratio_sigma),
+            ]
+        )
+    prior = (np.concatenate([x0, v0, np.zeros(len(prior_sigma) - 6)]), prior_sigma)
     conditions = {
         "max_half_angle": np.radians(config.max_half_angle_deg),
         "max_span": np.radians(config.max_span_deg),
@@ -550,24 +665,31 @@ def fit_tangency_motion(
 
     def problem_within(span_s: float, count: int) -> _Problem:
         views = _views(rays_by_frame, _slots_within(times, span_s, count), times)
-        return _Problem(views, centres, gravity)
+        return _Problem(views, centres, gravity, start_inertia)
 
-    start = prior[0]
     span = config.window_turn_rad / config.max_rate_rad_s
-    first = problem_within(span, config.grid_frames)
-    rates = np.geomspace(config.min_rate_rad_s, config.max_rate_rad_s, config.rates)
-    omegas = (rates[:, None, None] * _fibonacci_sphere(config.directions)[None]).reshape(-1, 3)
-    costs = _grid_costs(first, start, omegas, conditions, scale_mm)
-    candidates = [
-        np.concatenate([start[:6], omega]) for omega in _distinct(omegas, costs, config.candidates)
-    ]
-    if not candidates:
-        raise GeometryError("no motion makes the tangencies of the first frames usable")
+    if start is None:
+        first = problem_within(span, config.grid_frames)
+        rates = np.geomspace(config.min_rate_rad_s, config.max_rate_rad_s, config.rates)
+        omegas = (rates[:, None, None] * _fibonacci_sphere(config.directions)[None]).reshape(-1, 3)
+        costs = _grid_costs(first, prior[0], omegas, conditions, scale_mm)
+        candidates = [
+            np.concatenate([prior[0][:6], omega])
+            for omega in _distinct(omegas, costs, config.candidates)
+        ]
+        if not candidates:
+            raise GeometryError("no motion makes the tangencies of the first frames usable")
+    else:
+        steady = np.concatenate([start.position_mm, start.velocity_mm_s, start.omega_rad_s])
+        candidates = [np.concatenate([steady, np.zeros(5)])]
     spans = [span]
     longest = float(np.max(np.abs(times)))
+    if max_span_s is not None:
+        longest = min(longest, max(float(max_span_s), span))
     while spans[-1] < longest:
         spans.append(min(2.0 * spans[-1], longest))
     fits: list[tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]] = []
+    stages: list[tuple[float, float]] = []
     for i, span_s in enumerate(spans):
         problem = problem_within(span_s, config.frames)
         fits = [
@@ -580,6 +702,9 @@ def fit_tangency_motion(
                 f"no candidate motion fits the tangencies within {span_s * 1e3:.1f} ms"
             )
         fits = [f for f in fits if f[1] <= config.keep_cost_ratio * best]
+        leader = min(fits, key=lambda f: f[1])
+        r, _, _ = problem.residuals(leader[0], leader[2], leader[3])
+        stages.append((float(span_s), 1.4826 * float(np.median(np.abs(r)))))
     theta, _, v1, v2, jac = min(fits, key=lambda f: f[1])
     r, _, _ = problem.residuals(theta, v1, v2)
     rms = 1.4826 * float(np.median(np.abs(r)))
@@ -588,7 +713,17 @@ def fit_tangency_motion(
     )
     slots = _slots_within(times, spans[-1], config.frames)
     spread = _block_jackknife(
-        rays_by_frame, slots, times, centres, gravity, theta, prior, conditions, scale_mm, config
+        rays_by_frame,
+        slots,
+        times,
+        centres,
+        gravity,
+        theta,
+        prior,
+        conditions,
+        scale_mm,
+        config,
+        start_inertia,
     )
     velocity = slice(3, 6)
     inflation = np.trace(spread[velocity, velocity]) / np.trace(covariance[velocity, velocity])
@@ -606,4 +741,6 @@ def fit_tangency_motion(
         pixel_mm=pixel_mm,
         pairs=len(v1),
         frames=frames[slots],
+        inertia=None if start_inertia is None else _inertia(theta, start_inertia),
+        stages=tuple(stages),
     )

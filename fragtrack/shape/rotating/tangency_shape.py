@@ -2,17 +2,21 @@
 
 Both cameras' silhouettes of ``carve_frames`` frames spread over the track are carved
 (:mod:`.carving`) in the object frame of the fit: the rig's axes at the reference frame,
-the origin at the centre of mass. The tangencies leave the centre's place along the spin axis
-free (every point of the axis follows a parabola); the carved body's centroid sets it. The fit
-is kept only if its tangencies match to the contour noise (``max_rms_px``) and the carved body,
-posed in each frame, explains every carved silhouette (``min_margin``): a wrong motion carves
-the body smaller than some silhouette.
+the origin at the centre of mass. The tangencies of a steady spin leave the centre's place
+along the spin axis free (every point of the axis follows a parabola); the carved body's
+centroid sets it. A tumble is then fitted from the steady fit and the carved body's inertia,
+and carved in turn; it replaces the steady spin where its tangencies match clearly better
+(``tumble_gain``). A fit is kept only if its tangencies match to the contour noise
+(``max_rms_px``) and the carved body, posed in each frame, explains every carved silhouette
+(``min_margin``): a wrong motion carves the body smaller than some silhouette.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,8 +26,104 @@ from fragtrack.errors import GeometryError
 from fragtrack.records import Camera
 from fragtrack.shape.rotating.carving import carve
 from fragtrack.shape.rotating.reconstruct import RotatingResult, silhouette_views
-from fragtrack.shape.rotating.tangency import fit_tangency_motion
+from fragtrack.shape.rotating.tangency import TangencyMotion, fit_tangency_motion
 from fragtrack.shape.rotating.turning import instant_frames, pose_margin
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, eq=False)
+class _Carved:
+    """A motion, the body carved with it and how well they explain the silhouettes."""
+
+    motion: TangencyMotion
+    mesh: object  # trimesh.Trimesh
+    margin: float
+    rms_px: float
+    silhouettes: int
+
+
+def _carve(
+    motion: TangencyMotion,
+    contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
+    positions_mm: Mapping[int, np.ndarray],
+    cameras: Mapping[str, Camera],
+    config: TangencyConfig,
+    voxels: int,
+    pad_px: int,
+    pixel_band_px: float,
+) -> _Carved:
+    """Carve with ``motion``'s poses in the frames it was fitted over; a steady spin's
+    origin moves along its axis to the carved centroid."""
+    first, last = int(motion.frames.min()), int(motion.frames.max())
+    both = {
+        f: views
+        for f, views in contours_by_frame.items()
+        if all(cid in views for cid in cameras) and f in positions_mm and first <= f <= last
+    }
+    carved = np.asarray(instant_frames(both, config.carve_frames), dtype=np.int64)
+    distances, intrinsics, rotations, translations = silhouette_views(
+        carved,
+        motion.rotations(carved),
+        motion.centres_mm(carved),
+        contours_by_frame,
+        cameras,
+        pad_px,
+    )
+    extent_px = max(
+        float(np.ptp(np.asarray(both[int(f)][cid]), axis=0).max())
+        for f in carved
+        for cid in cameras
+    )
+    half = extent_px * motion.pixel_mm + 1.0
+    mesh = carve(
+        distances, intrinsics, rotations, translations, np.full(3, -half), np.full(3, half), voxels
+    )
+    if motion.inertia is None:
+        rate = float(np.linalg.norm(motion.omega_rad_s))
+        axis = motion.omega_rad_s / rate if rate > 0 else np.zeros(3)
+        shift = float(np.asarray(mesh.center_mass) @ axis) * axis
+        mesh = mesh.copy()
+        mesh.apply_translation(-shift)
+        motion = dataclasses.replace(motion, position_mm=motion.position_mm + shift)
+    margin = pose_margin(
+        mesh,
+        carved.tolist(),
+        motion.rotations(carved),
+        motion.centres_mm(carved),
+        contours_by_frame,
+        cameras,
+        pixel_band_px,
+    )
+    return _Carved(motion, mesh, margin, motion.rms_mm / motion.pixel_mm, len(distances))
+
+
+def _fault(carved: _Carved, config: TangencyConfig) -> str:
+    """Why ``carved`` is rejected, or ``""``."""
+    if carved.rms_px > config.max_rms_px:
+        return (
+            f"the tangencies miss a rigid body in free flight by {carved.rms_px:.2f} px "
+            f"(> {config.max_rms_px} px)"
+        )
+    if carved.margin < config.min_margin:
+        return (
+            f"the body carved with the tangency poses leaves {-100.0 * carved.margin:.1f} % of "
+            f"a silhouette unexplained (> {-100.0 * config.min_margin:.1f} %)"
+        )
+    return ""
+
+
+def _tumble_start(steady: _Carved, args: tuple, carving: tuple, config: TangencyConfig) -> _Carved:
+    """The steady fit and carved body a tumble starts from: the whole track's where its
+    residuals are within the robust loss's scale, else those of the longest window where
+    they are, or of the first window (a tumble drifts from any steady spin as the window
+    grows)."""
+    motion = steady.motion
+    if steady.rms_px <= config.huber_px:
+        return steady
+    holds = [span for span, rms in motion.stages if rms / motion.pixel_mm <= config.huber_px]
+    span = max(holds) if holds else motion.stages[0][0]
+    return _carve(fit_tangency_motion(*args, max_span_s=span), *carving)
 
 
 def reconstruct_by_tangency(
@@ -59,61 +159,31 @@ def reconstruct_by_tangency(
     Raises
     ------
     GeometryError
-        The fit fails or is rejected, or carving fails.
+        The fits fail or are rejected, or carving fails.
     """
     config = config or TangencyConfig()
-    motion = fit_tangency_motion(
-        contours_by_frame, positions_mm, cameras, fps, gravity_mm_s2, config
-    )
-    rms_px = motion.rms_mm / motion.pixel_mm
-    if rms_px > config.max_rms_px:
-        raise GeometryError(
-            f"the tangencies miss a rigid body in free flight by {rms_px:.2f} px "
-            f"(> {config.max_rms_px} px)"
-        )
-    both = {
-        f: views
-        for f, views in contours_by_frame.items()
-        if all(cid in views for cid in cameras) and f in positions_mm
-    }
-    carved = np.asarray(instant_frames(both, config.carve_frames), dtype=np.int64)
-    distances, intrinsics, rotations, translations = silhouette_views(
-        carved,
-        motion.rotations(carved),
-        motion.centres_mm(carved),
-        contours_by_frame,
-        cameras,
-        pad_px,
-    )
-    extent_px = max(
-        float(np.ptp(np.asarray(both[int(f)][cid]), axis=0).max())
-        for f in carved
-        for cid in cameras
-    )
-    half = extent_px * motion.pixel_mm + 1.0
-    mesh = carve(
-        distances, intrinsics, rotations, translations, np.full(3, -half), np.full(3, half), voxels
-    )
-    rate = float(np.linalg.norm(motion.omega_rad_s))
-    axis = motion.omega_rad_s / rate if rate > 0 else np.zeros(3)
-    shift = float(np.asarray(mesh.center_mass) @ axis) * axis
-    mesh = mesh.copy()
-    mesh.apply_translation(-shift)
-    motion = dataclasses.replace(motion, position_mm=motion.position_mm + shift)
-    margin = pose_margin(
-        mesh,
-        carved.tolist(),
-        motion.rotations(carved),
-        motion.centres_mm(carved),
-        contours_by_frame,
-        cameras,
-        pixel_band_px,
-    )
-    if margin < config.min_margin:
-        raise GeometryError(
-            f"the body carved with the tangency poses leaves {-100.0 * margin:.1f} % of a "
-            f"silhouette unexplained (> {-100.0 * config.min_margin:.1f} %)"
-        )
+    args = (contours_by_frame, positions_mm, cameras, fps, gravity_mm_s2, config)
+    carving = (contours_by_frame, positions_mm, cameras, config, voxels, pad_px, pixel_band_px)
+    steady = _carve(fit_tangency_motion(*args), *carving)
+    chosen = steady
+    if config.tumble:
+        try:
+            start = _tumble_start(steady, args, carving, config)
+            inertia = np.asarray(start.mesh.moment_inertia, dtype=np.float64)
+            tumble = _carve(
+                fit_tangency_motion(*args, start=start.motion, inertia=inertia), *carving
+            )
+        except GeometryError as error:
+            log.info("no tumble fits: %s", error)
+        else:
+            if _fault(tumble, config) == "" and (
+                _fault(steady, config) != "" or tumble.rms_px <= config.tumble_gain * steady.rms_px
+            ):
+                chosen = tumble
+    fault = _fault(chosen, config)
+    if fault:
+        raise GeometryError(fault)
+    motion, mesh = chosen.motion, chosen.mesh
     frames = np.array(
         sorted(int(f) for f, p in positions_mm.items() if np.all(np.isfinite(p))), np.int64
     )
@@ -132,9 +202,9 @@ def reconstruct_by_tangency(
         scale_mm=1.0,
         scale_residual_mm=motion.rms_mm,
         band_mm3=float(mesh.area) * pixel_band_px * depth / camera.fx,
-        silhouettes=len(distances),
+        silhouettes=chosen.silhouettes,
         silhouettes_dropped=0,
-        reprojection_error_px=rms_px,
+        reprojection_error_px=chosen.rms_px,
         attempted=2 * len(motion.frames),
         method="tangency",
         motion=motion,
