@@ -11,8 +11,8 @@ fragments were found turning, and the time of the shape stage per fragment.
 Run: ``.venv/bin/python -m benchmarks.bench_spinning [--frames 300] [--fragments 2]
 [--seeds 11,12] [--distances 300,600,900] [--bit-depth 8] [--shapes voronoi_cell,rock]
 [--volumes 905,20000] [--scenarios rotating,tumbling,clean] [--sfm auto|never]
-[--tangency first|auto|never] [--output FILE.csv]``. The true spin is the mean ``|ω|`` over the
-frames of the fragment's track (a tumbling body's varies).
+[--tangency first|auto|never] [--no-tumble] [--output FILE.csv]``. The true spin is the mean
+``|ω|`` over the frames of the fragment's track (a tumbling body's varies).
 """
 
 from __future__ import annotations
@@ -185,13 +185,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--output", default="", help="write the per-fragment table to this CSV")
     parser.add_argument("--sfm", default="auto", choices=("auto", "never"))
     parser.add_argument("--tangency", default="first", choices=("first", "auto", "never"))
+    parser.add_argument(
+        "--no-tumble", action="store_true", help="fit steady spins only (shape.tangency.tumble off)"
+    )
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     shape = PipelineConfig().shape
     shape = dataclasses.replace(
         shape,
         sfm=dataclasses.replace(shape.sfm, mode=args.sfm),
-        tangency=dataclasses.replace(shape.tangency, mode=args.tangency),
+        tangency=dataclasses.replace(shape.tangency, mode=args.tangency, tumble=not args.no_tumble),
     )
     config = dataclasses.replace(PipelineConfig(), shape=shape)
     spin_range = tuple(float(v) for v in args.spin.split(",")) if args.spin else None

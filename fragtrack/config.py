@@ -500,7 +500,6 @@ class TangencyConfig(Checked):
         "min_margin": (None, None),
         "inertia_axes_sigma_rad": (1e-06, None),
         "inertia_ratio_sigma": (1e-06, None),
-        "tumble_gain": (0, 1),
     }
 
     mode: Literal["first", "auto", "never"] = "first"
@@ -549,10 +548,8 @@ class TangencyConfig(Checked):
     (:func:`fragtrack.shape.rotating.turning.rigid_margin`'s measure)."""
     tumble: bool = True
     """Also fit a torque-free tumble (constant angular momentum, :mod:`fragtrack.rigid_body`)
-    from the steady fit and the inertia of the body carved with it."""
-    tumble_gain: float = 0.98
-    """The tumble replaces a steady spin that passes the checks only where its tangency
-    residuals are smaller by this factor (five more parameters lower them by ~0.1 % alone)."""
+    from the steady fit and the inertia of the body carved with it; it replaces a steady spin
+    that passes the checks where the information criterion over the views prefers it."""
     inertia_axes_sigma_rad: float = 0.5
     inertia_ratio_sigma: float = 0.5
     """Prior widths of the tumble's principal axes (rad) and log moment ratios about the

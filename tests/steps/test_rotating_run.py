@@ -1,6 +1,7 @@
 """A turning fragment runs end to end: found turning, its free flight fitted to both cameras'
 epipolar tangencies, carved with those poses, and its spin, launch velocity and volume agree
-with the truth.
+with the truth; a tumbling one (torque-free, its angular velocity swinging over the body)
+gets the tumble.
 
 One 8-bit experiment at 450 mm (a rig other than the generator's default 300 mm), one rock of
 6 000–12 000 mm³ spinning at 100–300 rad/s, 200 frames, SfM off (the tangency fit alone).
@@ -17,31 +18,32 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from scipy.spatial.transform import Rotation
 
 from fragtrack.config import PipelineConfig
 from fragtrack.io.ground_truth import read_ground_truth
+from fragtrack.io.meshes import read_mesh_glb
 from fragtrack.io.store import ArtifactStore
 from fragtrack.steps.archive import run_archive_in_process
 from fragtrack.synth.archive import synthesize_archive
 from tests.synth_small import small_synth
 
 EXPERIMENT = "exp-000"
+TUMBLING_SEED = 41
 
 
-@pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("rotating")
+def _run(root: Path, scenario: str, seed: int) -> Path:
     synth = small_synth(
         fragments=1,
         frames=200,
         size_px=384,
-        scenario="rotating",
+        scenario=scenario,
         bit_depth=8,
         shape_kinds=("rock",),
         volume_range_mm3=(6000.0, 12000.0),
         working_distance_mm=450.0,
         field_of_view_mm=150.0,
-        seed=41,
+        seed=seed,
     )
     synthesize_archive(root / "archive", synth)
     config = PipelineConfig()
@@ -53,6 +55,16 @@ def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     )
     assert result.status == "completed", result
     return root
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _run(tmp_path_factory.mktemp("rotating"), "rotating", 41)
+
+
+@pytest.fixture(scope="module")
+def tumbling_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _run(tmp_path_factory.mktemp("tumbling"), "tumbling", TUMBLING_SEED)
 
 
 def test_a_turning_fragment_gets_spin_launch_and_volume_from_its_tangencies(run: Path) -> None:
@@ -87,3 +99,25 @@ def test_its_track_is_centred_on_the_fitted_centre_of_mass(run: Path) -> None:
     # the centres lie on one parabola: their velocity is the fit's in every row
     flight = measured[["vx_flight_mm_s", "vy_flight_mm_s", "vz_flight_mm_s"]].to_numpy()
     assert np.all(np.isfinite(flight))
+
+
+def test_a_tumbling_fragment_gets_the_tumble(tumbling_run: Path) -> None:
+    store = tumbling_run / "store" / EXPERIMENT
+    fragments = pd.read_parquet(store / "fragments.parquet")
+    truth = read_ground_truth(tumbling_run / "archive" / EXPERIMENT)
+    row = fragments.iloc[0]
+    assert row["status"] == "ok" and row["method"] == "tangency"
+    assert row["spin_source"] == "tumble"
+    poses = truth.poses.sort_values("frame")
+    quaternions = poses[["qx", "qy", "qz", "qw"]].to_numpy()
+    steps = Rotation.from_quat(quaternions[1:]) * Rotation.from_quat(quaternions[:-1]).inv()
+    omegas = steps.as_rotvec() / np.diff(poses["t_s"].to_numpy())[:, None]
+    axes = omegas / np.linalg.norm(omegas, axis=1)[:, None]
+    assert np.degrees(np.arccos(np.clip(axes @ axes[0], -1.0, 1.0))).max() > 10.0  # it tumbles
+    assert abs(row["spin_rad_s"] / np.mean(np.linalg.norm(omegas, axis=1)) - 1.0) < 0.01
+    at = poses.iloc[int(np.argmin(np.abs(poses["t_s"].to_numpy() - row["launch_t_s"])))]
+    velocity = at[["vx_mm_s", "vy_mm_s", "vz_mm_s"]].to_numpy(np.float64)
+    launch = row[["vx_launch_mm_s", "vy_launch_mm_s", "vz_launch_mm_s"]].to_numpy(np.float64)
+    assert np.linalg.norm(launch - velocity) / np.linalg.norm(velocity) < 0.01
+    _, extras = read_mesh_glb(store / "meshes" / f"{int(row['track_id'])}.glb")
+    assert extras.get("rotation_model") == "tumble" and len(extras["inertia_ratios"]) == 3

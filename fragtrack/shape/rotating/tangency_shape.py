@@ -5,8 +5,9 @@ Both cameras' silhouettes of ``carve_frames`` frames spread over the track are c
 the origin at the centre of mass. The tangencies of a steady spin leave the centre's place
 along the spin axis free (every point of the axis follows a parabola); the carved body's
 centroid sets it. A tumble is then fitted from the steady fit and the carved body's inertia,
-and carved in turn; it replaces the steady spin where its tangencies match clearly better
-(``tumble_gain``). A fit is kept only if its tangencies match to the contour noise
+and carved in turn; it replaces the steady spin where its tangencies match better by more
+than its five extra parameters explain (the Bayesian information criterion over the views).
+A fit is kept only if its tangencies match to the contour noise
 (``max_rms_px``) and the carved body, posed in each frame, explains every carved silhouette
 (``min_margin``): a wrong motion carves the body smaller than some silhouette.
 """
@@ -113,6 +114,15 @@ def _fault(carved: _Carved, config: TangencyConfig) -> str:
     return ""
 
 
+def _tumble_explains_more(steady: _Carved, tumble: _Carved) -> bool:
+    """Whether the tumble's five more parameters are worth their residuals, by the Bayesian
+    information criterion over the views (a contour's error enters all its pairs, so the
+    views are the independent data): ``2 V ln(rms_steady / rms_tumble) > 5 ln V``."""
+    views = 2 * len(tumble.motion.frames)
+    gain = 2.0 * views * np.log(steady.rms_px / max(tumble.rms_px, 1e-12))
+    return bool(gain > 5.0 * np.log(views))
+
+
 def _tumble_start(steady: _Carved, args: tuple, carving: tuple, config: TangencyConfig) -> _Carved:
     """The steady fit and carved body a tumble starts from: the whole track's where its
     residuals are within the robust loss's scale, else those of the longest window where
@@ -177,7 +187,7 @@ def reconstruct_by_tangency(
             log.info("no tumble fits: %s", error)
         else:
             if _fault(tumble, config) == "" and (
-                _fault(steady, config) != "" or tumble.rms_px <= config.tumble_gain * steady.rms_px
+                _fault(steady, config) != "" or _tumble_explains_more(steady, tumble)
             ):
                 chosen = tumble
     fault = _fault(chosen, config)
