@@ -106,7 +106,10 @@ def test_silhouettes_of_two_bodies_are_not_taken_for_one(scene):
     mixed = dict(contours)
     index = [frames.index(f) for f in late]
     mixed.update(_contours(cameras, other.mesh, late, centres[index], rotations[index]))
-    with pytest.raises(GeometryError, match="tangencies miss a rigid body in free flight by"):
+    # neither a steady spin nor a tumble explains two bodies
+    with pytest.raises(
+        GeometryError, match="steady spin: the tangencies miss a rigid body .*; as a tumble: "
+    ):
         reconstruct_by_tangency(mixed, raw, cameras, FPS, G, voxels=48)
 
 

@@ -15,7 +15,6 @@ A fit is kept only if its tangencies match to the contour noise
 from __future__ import annotations
 
 import dataclasses
-import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -29,8 +28,6 @@ from fragtrack.shape.rotating.carving import carve
 from fragtrack.shape.rotating.reconstruct import RotatingResult, silhouette_views
 from fragtrack.shape.rotating.tangency import TangencyMotion, fit_tangency_motion
 from fragtrack.shape.rotating.turning import instant_frames, pose_margin
-
-log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, eq=False)
@@ -176,6 +173,7 @@ def reconstruct_by_tangency(
     carving = (contours_by_frame, positions_mm, cameras, config, voxels, pad_px, pixel_band_px)
     steady = _carve(fit_tangency_motion(*args), *carving)
     chosen = steady
+    tumble_fault = ""
     if config.tumble:
         try:
             start = _tumble_start(steady, args, carving, config)
@@ -184,15 +182,17 @@ def reconstruct_by_tangency(
                 fit_tangency_motion(*args, start=start.motion, inertia=inertia), *carving
             )
         except GeometryError as error:
-            log.info("no tumble fits: %s", error)
+            tumble_fault = str(error)
         else:
-            if _fault(tumble, config) == "" and (
+            tumble_fault = _fault(tumble, config)
+            if tumble_fault == "" and (
                 _fault(steady, config) != "" or _tumble_explains_more(steady, tumble)
             ):
                 chosen = tumble
     fault = _fault(chosen, config)
     if fault:
-        raise GeometryError(fault)
+        tried = f"; as a tumble: {tumble_fault}" if tumble_fault else ""
+        raise GeometryError(f"as a steady spin: {fault}{tried}")
     motion, mesh = chosen.motion, chosen.mesh
     frames = np.array(
         sorted(int(f) for f, p in positions_mm.items() if np.all(np.isfinite(p))), np.int64
