@@ -108,7 +108,7 @@ def test_silhouettes_of_two_bodies_are_not_taken_for_one(scene):
     mixed.update(_contours(cameras, other.mesh, late, centres[index], rotations[index]))
     # neither a steady spin nor a tumble explains two bodies
     with pytest.raises(
-        GeometryError, match="steady spin: the tangencies miss a rigid body .*; as a tumble: "
+        GeometryError, match=r"steady spin: the tangencies miss a rigid body .*; as a tumble: "
     ):
         reconstruct_by_tangency(mixed, raw, cameras, FPS, G, voxels=48)
 
