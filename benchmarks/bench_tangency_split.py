@@ -49,7 +49,7 @@ def _launch_error_pct(truth: pd.DataFrame, fragment_id: int, frame: int, velocit
     return float(100.0 * np.linalg.norm(velocity - true) / np.linalg.norm(true))
 
 
-def _fragment_of(truth: pd.DataFrame, positions: dict[int, np.ndarray]) -> int:
+def fragment_of(truth: pd.DataFrame, positions: dict[int, np.ndarray]) -> int:
     """The true fragment nearest a track's positions."""
     frame = sorted(positions)[len(positions) // 2]
     rows = truth[truth["frame"] == frame]
@@ -80,7 +80,7 @@ def _split(root: Path, config: PipelineConfig) -> list[tuple[int, float, float, 
         if not margin < 0.0:
             continue
         args = (inputs.contours_by_frame, inputs.positions_mm, cameras, experiment.fps, gravity)
-        fragment_id = _fragment_of(truth, inputs.positions_mm)
+        fragment_id = fragment_of(truth, inputs.positions_mm)
         try:
             start = time.perf_counter()
             steady = fit_tangency_motion(*args, shape.tangency)
@@ -127,6 +127,35 @@ def _split(root: Path, config: PipelineConfig) -> list[tuple[int, float, float, 
     return out
 
 
+def synth_config(seed: int, distance_mm: float, scenario: str, fragments: int) -> SynthConfig:
+    """One experiment as ``bench_spinning`` draws them: six families, 100–600 rad/s, d_eq ≥
+    12 mm, 8-bit, 512², the field of view growing with the working distance."""
+    return dataclasses.replace(
+        SynthConfig(),
+        experiments=1,
+        fragments=fragments,
+        frames=300,
+        size_px=512,
+        scenario=scenario,
+        seed=seed,
+        bit_depth=8,
+        shape_kinds=("voronoi_cell", "rock", "lumpy", "flake", "shard", "concave"),
+        spin_range_rad_s=(100.0, 600.0),
+        volume_range_mm3=(905.0, 20_000.0),
+        working_distance_mm=distance_mm,
+        field_of_view_mm=120.0 * distance_mm / 300.0,
+        board_views=6,
+        sphere_views=1,
+    )
+
+
+def prepare(root: Path, synth: SynthConfig, config: PipelineConfig) -> None:
+    """Synthesize and run the experiment under ``root`` unless its store is there."""
+    if not (root / "store").exists():
+        synthesize_archive(root / "archive", synth)
+        run_archive_in_process(root / "archive", ArtifactStore(root / "store"), config)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", default="15,16")
@@ -143,28 +172,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     config = dataclasses.replace(config, shape=shape)
     for seed in (int(s) for s in args.seeds.split(",")):
-        synth = dataclasses.replace(
-            SynthConfig(),
-            experiments=1,
-            fragments=args.fragments,
-            frames=300,
-            size_px=512,
-            scenario=args.scenario,
-            seed=seed,
-            bit_depth=8,
-            shape_kinds=("voronoi_cell", "rock", "lumpy", "flake", "shard", "concave"),
-            spin_range_rad_s=(100.0, 600.0),
-            volume_range_mm3=(905.0, 20_000.0),
-            working_distance_mm=args.distance,
-            field_of_view_mm=120.0 * args.distance / 300.0,
-            board_views=6,
-            sphere_views=1,
-        )
+        synth = synth_config(seed, args.distance, args.scenario, args.fragments)
         with tempfile.TemporaryDirectory(prefix="fragtrack-bench-split-") as tmp:
             root = Path(args.keep) / f"seed-{seed}" if args.keep else Path(tmp)
-            if not (root / "store").exists():
-                synthesize_archive(root / "archive", synth)
-                run_archive_in_process(root / "archive", ArtifactStore(root / "store"), config)
+            prepare(root, synth, config)
             for track_id, fit_s, rest_s, check_s, status in _split(root, config):
                 print(
                     f"seed {seed} track {track_id}: steady fit {fit_s:.1f} s, tumble and "

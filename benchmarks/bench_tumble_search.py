@@ -25,8 +25,8 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from benchmarks.bench_tangency_split import _fragment_of
-from fragtrack.config import PipelineConfig, SynthConfig
+from benchmarks.bench_tangency_split import fragment_of, prepare, synth_config
+from fragtrack.config import PipelineConfig
 from fragtrack.errors import GeometryError
 from fragtrack.io.archive import open_experiment
 from fragtrack.io.experiment_store import ExperimentStore
@@ -35,9 +35,7 @@ from fragtrack.io.store import ArtifactStore
 from fragtrack.shape.reconstruct import fragment_inputs
 from fragtrack.shape.rotating import tangency
 from fragtrack.shape.rotating.tangency_shape import reconstruct_by_tangency
-from fragtrack.steps.archive import run_archive_in_process
 from fragtrack.steps.track import tracking_cameras
-from fragtrack.synth.archive import synthesize_archive
 from fragtrack.tracking.frontier import hull_rays
 
 
@@ -66,7 +64,7 @@ def _true_rms_px(root: Path, track_id: int, config: PipelineConfig) -> str:
     except GeometryError as error:
         motion, verdict = None, f"rejected ({error})"
     steady = tangency.fit_tangency_motion(*args, tangency_config)
-    fragment_id = _fragment_of(truth.poses, inputs.positions_mm)
+    fragment_id = fragment_of(truth.poses, inputs.positions_mm)
     poses = truth.poses[truth.poses["fragment_id"] == fragment_id].set_index("frame")
     reference = steady.reference_frame
     if not {reference - 1, reference, reference + 1} <= set(poses.index):
@@ -156,28 +154,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     config = dataclasses.replace(config, shape=shape)
     for seed in (int(s) for s in args.seeds.split(",")):
-        synth = dataclasses.replace(
-            SynthConfig(),
-            experiments=1,
-            fragments=args.fragments,
-            frames=300,
-            size_px=512,
-            scenario="tumbling",
-            seed=seed,
-            bit_depth=8,
-            shape_kinds=("voronoi_cell", "rock", "lumpy", "flake", "shard", "concave"),
-            spin_range_rad_s=(100.0, 600.0),
-            volume_range_mm3=(905.0, 20_000.0),
-            working_distance_mm=args.distance,
-            field_of_view_mm=120.0 * args.distance / 300.0,
-            board_views=6,
-            sphere_views=1,
-        )
+        synth = synth_config(seed, args.distance, "tumbling", args.fragments)
         with tempfile.TemporaryDirectory(prefix="fragtrack-bench-tumble-") as tmp:
             root = Path(args.keep) / f"seed-{seed}" if args.keep else Path(tmp)
-            if not (root / "store").exists():
-                synthesize_archive(root / "archive", synth)
-                run_archive_in_process(root / "archive", ArtifactStore(root / "store"), config)
+            prepare(root, synth, config)
             outputs = ExperimentStore(ArtifactStore(root / "store"), "exp-000")
             for track_id in outputs.track_ids():
                 try:
