@@ -552,8 +552,9 @@ class TangencyConfig(Checked):
     that passes the checks where the information criterion over the views prefers it."""
     inertia_axes_sigma_rad: float = 0.5
     inertia_ratio_sigma: float = 0.5
-    """Prior widths of the tumble's principal axes (rad) and log moment ratios about the
-    carved body's: wide, they only hold what the tangencies leave free."""
+    """Prior widths of the tumble's principal axes (rad) and of the log ratios of its second
+    moments of mass, about the carved body's: wide, they only hold what the tangencies leave
+    free."""
 
 
 @dataclass(frozen=True)

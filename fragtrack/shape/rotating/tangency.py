@@ -13,12 +13,13 @@ In the object frame (rig axes at the reference frame, origin at the centre of ma
 ``k`` at time ``tᵢ`` has its centre at ``Rᵢᵀ (C_k − Xᵢ)`` and its rays turned by ``Rᵢᵀ``. Any
 two views of different instants then have a baseline, and the two outermost planes through it
 that touch the object must be both views' outer epipolar tangents (the frontier's residuals,
-mm at the object). The nine parameters ``(X₀, V₀, ω)`` of a steady spin (five more for a tumble: the
-inertia's principal axes and two ratios of its moments) are fitted to the tangencies of many
-views of both cameras (robust least squares). Only the centre of mass follows a parabola while
-the body turns, so the fit places the centre of mass itself, which the silhouette centroids
-cannot (they wobble with the spin), and it gives the spin, the poses to carve with, and their
-covariance. It needs no texture, so it works where SfM finds too few features.
+mm at the object). The nine parameters ``(X₀, V₀, ω)`` of a steady spin (five more for a
+tumble: the inertia's principal axes and two ratios of the second moments of mass about
+them) are fitted to the tangencies of many views of both cameras (robust least squares).
+Only the centre of mass follows a parabola while the body turns, so the fit places the
+centre of mass itself, which the silhouette centroids cannot (they wobble with the spin),
+and it gives the spin, the poses to carve with, and their covariance. It needs no texture,
+so it works where SfM finds too few features.
 
 The tangencies depend on ω with many local minima over a track that turns several times, so
 the fit grows in time: a grid of ω (directions × rates) on a window short enough that the

@@ -7,9 +7,9 @@ along the spin axis free (every point of the axis follows a parabola); the carve
 centroid sets it. A tumble is then fitted from the steady fit and the carved body's inertia,
 and carved in turn; it replaces the steady spin where its tangencies match better by more
 than its five extra parameters explain (the Bayesian information criterion over the views).
-A fit is kept only if its tangencies match to the contour noise
-(``max_rms_px``) and the carved body, posed in each frame, explains every carved silhouette
-(``min_margin``): a wrong motion carves the body smaller than some silhouette.
+A fit is kept only if its tangencies match to the contour noise (``max_rms_px``) and the
+carved body, posed in each frame, explains every carved silhouette (``min_margin``): a wrong
+motion carves the body smaller than some silhouette.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+import trimesh
 
 from fragtrack.camera import rig_to_camera
 from fragtrack.config import TangencyConfig
@@ -35,7 +36,7 @@ class _Carved:
     """A motion, the body carved with it and how well they explain the silhouettes."""
 
     motion: TangencyMotion
-    mesh: object  # trimesh.Trimesh
+    mesh: trimesh.Trimesh
     margin: float
     rms_px: float
     silhouettes: int
