@@ -88,6 +88,7 @@ def test_carving_with_the_fitted_poses_gives_the_volume_and_a_pose_per_frame(sce
     cameras, shape, frames, centres, _, contours, raw = scene
     result = reconstruct_by_tangency(contours, raw, cameras, FPS, G, voxels=64)
     assert result.method == "tangency" and result.motion is not None
+    assert result.motion.inertia is None  # a steady spin is not taken for a tumble
     assert np.array_equal(result.frames, np.asarray(frames))
     assert result.rig_from_object.shape == (len(frames), 3, 3)
     # a hull of views from all around: at least the body, at most its convex hull (+ grid)
@@ -183,9 +184,3 @@ def test_a_tumble_is_fitted_where_a_steady_spin_misses(tumbling_scene):
     true = np.linalg.eigvalsh(mesh.moment_inertia)
     assert fitted / fitted[0] == pytest.approx(true / true[0], rel=0.1)
     assert 0.98 * mesh.volume < result.mesh.volume < 1.05 * mesh.convex_hull.volume
-
-
-def test_a_steady_spin_is_not_taken_for_a_tumble(scene):
-    cameras, _, _, _, _, contours, raw = scene
-    result = reconstruct_by_tangency(contours, raw, cameras, FPS, G, voxels=48)
-    assert result.motion.inertia is None  # the steady fit's tangencies are as good
