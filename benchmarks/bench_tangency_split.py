@@ -149,6 +149,15 @@ def synth_config(seed: int, distance_mm: float, scenario: str, fragments: int) -
     )
 
 
+def sfm_off() -> PipelineConfig:
+    """The default settings with SfM off: the tangency fit alone for turning fragments."""
+    config = PipelineConfig()
+    shape = dataclasses.replace(
+        config.shape, sfm=dataclasses.replace(config.shape.sfm, mode="never")
+    )
+    return dataclasses.replace(config, shape=shape)
+
+
 def prepare(root: Path, synth: SynthConfig, config: PipelineConfig) -> None:
     """Synthesize and run the experiment under ``root`` unless its store is there."""
     if not (root / "store").exists():
@@ -166,11 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     load = os.getloadavg()[0]
-    config = PipelineConfig()
-    shape = dataclasses.replace(
-        config.shape, sfm=dataclasses.replace(config.shape.sfm, mode="never")
-    )
-    config = dataclasses.replace(config, shape=shape)
+    config = sfm_off()
     for seed in (int(s) for s in args.seeds.split(",")):
         synth = synth_config(seed, args.distance, args.scenario, args.fragments)
         with tempfile.TemporaryDirectory(prefix="fragtrack-bench-split-") as tmp:

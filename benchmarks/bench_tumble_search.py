@@ -16,7 +16,6 @@ Run: ``.venv/bin/python -m benchmarks.bench_tumble_search [--seeds 21] [--distan
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import tempfile
 from pathlib import Path
@@ -25,7 +24,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from benchmarks.bench_tangency_split import fragment_of, prepare, synth_config
+from benchmarks.bench_tangency_split import fragment_of, prepare, sfm_off, synth_config
 from fragtrack.config import PipelineConfig
 from fragtrack.errors import GeometryError
 from fragtrack.io.archive import open_experiment
@@ -148,11 +147,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     load = os.getloadavg()[0]
-    config = PipelineConfig()
-    shape = dataclasses.replace(
-        config.shape, sfm=dataclasses.replace(config.shape.sfm, mode="never")
-    )
-    config = dataclasses.replace(config, shape=shape)
+    config = sfm_off()
     for seed in (int(s) for s in args.seeds.split(",")):
         synth = synth_config(seed, args.distance, "tumbling", args.fragments)
         with tempfile.TemporaryDirectory(prefix="fragtrack-bench-tumble-") as tmp:
