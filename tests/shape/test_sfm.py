@@ -247,11 +247,11 @@ def test_sfm_reconstructs_a_rendered_rotating_fragment(rotating_views) -> None:
     assert len(contours) >= 30  # the fragment is in both views for most of the recording
     result = reconstruct_rotating(
         contours, positions, cameras, lambda cid, frame: images[frame][cid],
-        plan.config.bit_depth, plan.config.fps, SfmConfig(views=32),
+        plan.config.bit_depth, plan.config.fps, SfmConfig(views=20),
     )  # fmt: skip
     fragment, trajectory = plan.fragments[0], plan.trajectories[0]
-    assert len(result.frames) >= 28  # of 32
-    # SIFT places a feature to ~0.3 px; views ~7° apart match it over foreshortened texture
+    assert len(result.frames) >= 18  # of 20
+    # SIFT places a feature to ~0.3 px; neighbouring views match it over foreshortened texture
     assert result.reprojection_error_px < 1.0
     # the carved hull of views from all around a fragment lies a few % above its volume
     # (the convex hull of a rock, plus the pixel band); the two-view hull lies 30–60 % above
