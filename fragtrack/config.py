@@ -500,6 +500,10 @@ class TangencyConfig(Checked):
         "min_margin": (None, None),
         "inertia_axes_sigma_rad": (1e-06, None),
         "inertia_ratio_sigma": (1e-06, None),
+        "tumble_spin_step": (0, None),
+        "tumble_spin_steps": (0, None),
+        "disagree_px": (1e-03, None),
+        "disagree_share": (0, 1),
     }
 
     mode: Literal["first", "auto", "never"] = "first"
@@ -555,6 +559,19 @@ class TangencyConfig(Checked):
     """Prior widths of the tumble's principal axes (rad) and of the log ratios of its second
     moments of mass, about the carved body's: wide, they only hold what the tangencies leave
     free."""
+    tumble_spin_step: float = 0.125
+    tumble_spin_steps: int = 4
+    """A tumble's fit starts from the steady fit and from ``2 × tumble_spin_steps`` more
+    starts, its ω shifted by multiples of ``tumble_spin_step × |ω|`` along the carved
+    body's axis of least moment (the spin about it is what an elongated body's silhouettes
+    show least); the best ``candidates`` go on."""
+    disagree_px: float = 2.0
+    disagree_share: float = 0.5
+    """A silhouette is left out of the fit, the carving and the check where more than
+    ``disagree_share`` of its pairs miss the fitted motion by over ``disagree_px`` (pixels at
+    the fragment's depth) while the other camera's silhouette of the same instant agrees: a
+    wrong pose moves both views of an instant, another fragment merged into one view (or
+    covering it) spoils that view alone."""
 
 
 @dataclass(frozen=True)

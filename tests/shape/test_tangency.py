@@ -16,6 +16,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+import trimesh
 from scipy.spatial.transform import Rotation
 
 from fragtrack.config import TangencyConfig
@@ -112,6 +113,26 @@ def test_silhouettes_of_two_bodies_are_not_taken_for_one(scene):
         GeometryError, match=r"steady spin: the tangencies miss a rigid body .*; as a tumble: "
     ):
         reconstruct_by_tangency(mixed, raw, cameras, FPS, G, voxels=48)
+
+
+def test_a_silhouette_merged_with_another_fragment_in_one_view_is_left_out(scene):
+    cameras, _, frames, centres, velocity, contours, raw = scene
+    shape = rock(np.random.default_rng(3), 4000.0)
+    neighbour = rock(np.random.default_rng(9), 1500.0).mesh.copy()
+    neighbour.apply_translation([14.0, 3.0, 0.0])  # overlapping the body in the image
+    both = trimesh.util.concatenate([shape.mesh, neighbour])
+    late = [f for f in frames if f > MIDDLE + 10]
+    index = [frames.index(f) for f in late]
+    _, rotations = _motion(frames, centres[0], velocity, Rotation.from_rotvec([0.4, 1.1, -0.2]))
+    merged = _contours({"cam1": cameras["cam1"]}, both, late, centres[index], rotations[index])
+    mixed = {f: {**contours[f], **merged.get(f, {})} for f in frames}
+    motion = fit_tangency_motion(mixed, raw, cameras, FPS, G)
+    # the merged views go, and no view of the other camera: a wrong pose would spoil both
+    left_out = set(motion.excluded)
+    assert {camera for _, camera in left_out} == {"cam1"}
+    assert len(left_out & {(f, "cam1") for f in late}) >= len(late) - 2
+    assert abs(np.linalg.norm(motion.omega_rad_s) / 300.0 - 1.0) < 0.003
+    assert np.linalg.norm(motion.velocity_mm_s - velocity) / np.linalg.norm(velocity) < 0.002
 
 
 def test_bad_input_is_named(scene):

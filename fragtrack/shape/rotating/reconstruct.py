@@ -91,8 +91,9 @@ class RotatingResult:
     silhouettes : int
         Silhouettes carved (both cameras).
     silhouettes_dropped : int
-        Silhouettes left out because SfM's surface points fell outside them
-        (``SfmConfig.min_support``).
+        Silhouettes left out: by SfM, because its surface points fell outside them
+        (``SfmConfig.min_support``); by the tangency fit, because they disagree with the
+        motion (``TangencyConfig.disagree_px``).
     reprojection_error_px : float
     attempted : int
         Views given to SfM (tangency: views in the motion fit).

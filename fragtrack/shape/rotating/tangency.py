@@ -85,6 +85,10 @@ class TangencyMotion:
     stages : tuple of (float, float)
         Each window of the growing fit: its half-length (s) and the best fit's robust
         residual scale (mm): where a steady spin stops explaining a tumble.
+    excluded : tuple of (int, str)
+        ``(frame, camera id)`` of the silhouettes that disagree with the motion while the
+        other camera's of the same instant agrees (``TangencyConfig.disagree_px``): left out
+        of the fit, the carving and the check.
     """
 
     reference_frame: int
@@ -100,6 +104,7 @@ class TangencyMotion:
     frames: np.ndarray
     inertia: np.ndarray | None = None
     stages: tuple[tuple[float, float], ...] = ()
+    excluded: tuple[tuple[int, str], ...] = ()
 
     def times_s(self, frames: np.ndarray) -> np.ndarray:
         """Times of frames from the reference frame."""
@@ -167,19 +172,68 @@ class _Views:
     times: np.ndarray  # (V,) s from the reference frame
     camera: np.ndarray  # (V,) index into the camera centres
     rays: np.ndarray  # (V, M, 3) unit rays, rig frame
+    slot: np.ndarray  # (V,) frame slot
 
 
-def _views(rays_by_frame: list[list[np.ndarray]], slots: np.ndarray, times: np.ndarray) -> _Views:
-    """The views of frame slots ``slots`` (both cameras each)."""
-    rays = [rays_by_frame[s][k] for s in slots for k in range(len(rays_by_frame[s]))]
-    slot = np.repeat(slots, [len(rays_by_frame[s]) for s in slots])
-    camera = np.concatenate([np.arange(len(rays_by_frame[s])) for s in slots])
+def _views(
+    rays_by_frame: list[list[np.ndarray]],
+    slots: np.ndarray,
+    times: np.ndarray,
+    excluded: np.ndarray | None = None,
+) -> _Views:
+    """The views of frame slots ``slots`` (both cameras each, but those ``excluded``: a
+    (S, K) mask over all slots and cameras)."""
+    keep = [
+        (s, k)
+        for s in slots
+        for k in range(len(rays_by_frame[s]))
+        if excluded is None or not excluded[s, k]
+    ]
+    rays = [rays_by_frame[s][k] for s, k in keep]
+    slot = np.array([s for s, _ in keep], dtype=np.int64)
+    camera = np.array([k for _, k in keep], dtype=np.int64)
     width = max(len(r) for r in rays)
     padded = np.empty((len(rays), width, 3))
     for v, r in enumerate(rays):
         padded[v, : len(r)] = r
         padded[v, len(r) :] = r[0]  # a repeated ray changes neither limit
-    return _Views(times[slot], camera, padded)
+    return _Views(times[slot], camera, padded, slot)
+
+
+def _disagreeing(
+    problem: _Problem,
+    theta: np.ndarray,
+    conditions: dict[str, float],
+    miss_mm: float,
+    share: float,
+) -> np.ndarray:
+    """(V,) which views disagree with ``θ``: more than ``share`` of their usable pairs miss
+    by over ``miss_mm`` while the other camera's view of the same instant does not (a wrong
+    pose spoils both views of an instant, a silhouette merged with another fragment only its
+    own). None where that would leave out a third of the views or more: then the motion is
+    wrong, not the silhouettes."""
+    views = problem.views
+    count = len(views.times)
+    ok = problem.usable(theta, conditions)
+    v1, v2 = problem.v1[ok], problem.v2[ok]
+    none = np.zeros(count, dtype=bool)
+    if len(v1) == 0:
+        return none
+    r, _, _ = problem.residuals(theta, v1, v2)
+    miss = (np.abs(r).max(axis=1) > miss_mm).astype(np.float64)
+    pairs = np.bincount(v1, minlength=count) + np.bincount(v2, minlength=count)
+    misses = np.bincount(v1, miss, count) + np.bincount(v2, miss, count)
+    wrong = misses > share * np.maximum(pairs, 1)
+    partner_right = np.zeros(count, dtype=bool)
+    for instant in np.unique(problem.instant):
+        members = np.flatnonzero(problem.instant == instant)
+        for v in members:
+            others = members[views.camera[members] != views.camera[v]]
+            partner_right[v] = bool(np.any(~wrong[others] & (pairs[others] > 0)))
+    flagged = wrong & partner_right & (pairs > 0)
+    if flagged.sum() * 3 >= count:
+        return none
+    return flagged
 
 
 Inertia = tuple[np.ndarray, np.ndarray]
@@ -209,7 +263,8 @@ def _inertia(theta: np.ndarray, start: Inertia) -> np.ndarray:
 class _Problem:
     """Tangency residuals of a set of views under a motion ``θ = (X₀, V₀, ω)`` of a steady
     spin or, given ``inertia`` (the start of :func:`_inertia`), ``θ = (X₀, V₀, ω, a, q)`` of
-    a tumble."""
+    a tumble. The pairs are all those of different instants, or only those with one of the
+    views ``anchors`` ((V,) mask)."""
 
     def __init__(
         self,
@@ -217,6 +272,7 @@ class _Problem:
         centres: np.ndarray,
         gravity: np.ndarray,
         inertia: Inertia | None = None,
+        anchors: np.ndarray | None = None,
     ) -> None:
         self.views = views
         self.centres = centres
@@ -226,6 +282,8 @@ class _Problem:
         self.instants, self.instant = np.unique(views.times, return_inverse=True)
         v1, v2 = np.triu_indices(len(views.times), 1)
         different = views.times[v1] != views.times[v2]  # one instant's pair says nothing
+        if anchors is not None:
+            different &= anchors[v1] | anchors[v2]
         self.v1, self.v2 = v1[different], v2[different]
 
     def _rotations(self, theta: np.ndarray) -> np.ndarray:
@@ -488,6 +546,7 @@ def _prior_information(prior_sigma: np.ndarray, scale_mm: float) -> np.ndarray:
 
 def _block_jackknife(
     rays_by_frame: list[list[np.ndarray]],
+    excluded: np.ndarray,
     slots: np.ndarray,
     times: np.ndarray,
     centres: np.ndarray,
@@ -507,7 +566,7 @@ def _block_jackknife(
     estimates = []
     for block in blocks:
         kept = np.delete(slots, block)
-        views = _views(rays_by_frame, kept, times)
+        views = _views(rays_by_frame, kept, times, excluded)
         refit = _fit(
             _Problem(views, centres, gravity, inertia), theta, prior, conditions, scale_mm, rounds=1
         )
@@ -664,9 +723,18 @@ def fit_tangency_motion(
         "min_baseline_mm": config.min_baseline_mm,
     }
 
+    excluded = np.zeros((len(frames), len(ids)), dtype=bool)
+    miss_mm = config.disagree_px * pixel_mm
+
     def problem_within(span_s: float, count: int) -> _Problem:
-        views = _views(rays_by_frame, _slots_within(times, span_s, count), times)
+        views = _views(rays_by_frame, _slots_within(times, span_s, count), times, excluded)
         return _Problem(views, centres, gravity, start_inertia)
+
+    def screened(problem: _Problem, theta: np.ndarray) -> bool:
+        """Leave out the views of ``problem`` that disagree with ``θ``; whether any were."""
+        flagged = _disagreeing(problem, theta, conditions, miss_mm, config.disagree_share)
+        excluded[problem.views.slot[flagged], problem.views.camera[flagged]] = True
+        return bool(flagged.any())
 
     span = config.window_turn_rad / config.max_rate_rad_s
     if start is None:
@@ -681,8 +749,27 @@ def fit_tangency_motion(
         if not candidates:
             raise GeometryError("no motion makes the tangencies of the first frames usable")
     else:
-        steady = np.concatenate([start.position_mm, start.velocity_mm_s, start.omega_rad_s])
-        candidates = [np.concatenate([steady, np.zeros(5)])]
+        # the steady fit, its spin also shifted along the body's axis of least moment: an
+        # elongated body's silhouettes hardly change as it turns about that axis, so a
+        # steady fit leaves that part of ω the least certain. The window grows on from the
+        # steady fit's, which its poses explain.
+        rate = float(np.linalg.norm(start.omega_rad_s))
+        steps = config.tumble_spin_step * np.arange(
+            -config.tumble_spin_steps, config.tumble_spin_steps + 1
+        )
+        candidates = [
+            np.concatenate(
+                [
+                    start.position_mm,
+                    start.velocity_mm_s,
+                    start.omega_rad_s + step * rate * start_inertia[0][:, 0],
+                    np.zeros(5),
+                ]
+            )
+            for step in steps
+        ]
+        if start.stages:
+            span = max(span, start.stages[-1][0])
     spans = [span]
     longest = float(np.max(np.abs(times)))
     if max_span_s is not None:
@@ -698,16 +785,29 @@ def fit_tangency_motion(
             for theta in (candidates if i == 0 else [f[0] for f in fits])
         ]
         best = min(f[1] for f in fits)
+        if np.isfinite(best) and screened(problem, min(fits, key=lambda f: f[1])[0]):
+            problem = problem_within(span_s, config.frames)
+            fits = [_fit(problem, f[0], prior, conditions, scale_mm) for f in fits]
+            best = min(f[1] for f in fits)
         if not np.isfinite(best):
             raise GeometryError(
                 f"no candidate motion fits the tangencies within {span_s * 1e3:.1f} ms"
             )
-        fits = [f for f in fits if f[1] <= config.keep_cost_ratio * best]
-        leader = min(fits, key=lambda f: f[1])
+        fits = sorted(
+            (f for f in fits if f[1] <= config.keep_cost_ratio * best), key=lambda f: f[1]
+        )[: config.candidates]
+        leader = fits[0]
         r, _, _ = problem.residuals(leader[0], leader[2], leader[3])
         stages.append((float(span_s), 1.4826 * float(np.median(np.abs(r)))))
     theta, _, v1, v2, jac = min(fits, key=lambda f: f[1])
     r, _, _ = problem.residuals(theta, v1, v2)
+    # every frame, for the carving, against the views of the fit
+    every = _views(rays_by_frame, _slots_within(times, spans[-1], len(frames)), times, excluded)
+    fitted = set(zip(problem.views.slot.tolist(), problem.views.camera.tolist(), strict=True))
+    anchors = np.array(
+        [(s, k) in fitted for s, k in zip(every.slot, every.camera, strict=True)], dtype=bool
+    )
+    screened(_Problem(every, centres, gravity, start_inertia, anchors), theta)
     rms = 1.4826 * float(np.median(np.abs(r)))
     covariance = _covariance(
         jac, r, v1, v2, scale_mm, len(problem.views.times), _prior_information(prior[1], scale_mm)
@@ -715,6 +815,7 @@ def fit_tangency_motion(
     slots = _slots_within(times, spans[-1], config.frames)
     spread = _block_jackknife(
         rays_by_frame,
+        excluded,
         slots,
         times,
         centres,
@@ -744,4 +845,7 @@ def fit_tangency_motion(
         frames=frames[slots],
         inertia=None if start_inertia is None else _inertia(theta, start_inertia),
         stages=tuple(stages),
+        excluded=tuple(
+            (int(frames[s]), ids[k]) for s, k in zip(*np.nonzero(excluded), strict=True)
+        ),
     )

@@ -52,9 +52,15 @@ def _carve(
     pad_px: int,
     pixel_band_px: float,
 ) -> _Carved:
-    """Carve with ``motion``'s poses in the frames it was fitted over; a steady spin's
-    origin moves along its axis to the carved centroid."""
+    """Carve with ``motion``'s poses in the frames it was fitted over, without the
+    silhouettes that disagree with it; a steady spin's origin moves along its axis to the
+    carved centroid."""
     first, last = int(motion.frames.min()), int(motion.frames.max())
+    left_out = set(motion.excluded)
+    contours_by_frame = {
+        f: {cid: c for cid, c in views.items() if (f, cid) not in left_out}
+        for f, views in contours_by_frame.items()
+    }
     both = {
         f: views
         for f, views in contours_by_frame.items()
@@ -214,7 +220,7 @@ def reconstruct_by_tangency(
         scale_residual_mm=motion.rms_mm,
         band_mm3=float(mesh.area) * pixel_band_px * depth / camera.fx,
         silhouettes=chosen.silhouettes,
-        silhouettes_dropped=0,
+        silhouettes_dropped=len(motion.excluded),
         reprojection_error_px=chosen.rms_px,
         attempted=2 * len(motion.frames),
         method="tangency",
