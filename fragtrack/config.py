@@ -561,10 +561,11 @@ class TangencyConfig(Checked):
     free."""
     tumble_spin_step: float = 0.125
     tumble_spin_steps: int = 4
-    """A tumble's fit starts from the steady fit and from ``2 × tumble_spin_steps`` more
-    starts, its ω shifted by multiples of ``tumble_spin_step × |ω|`` along the carved
-    body's axis of least moment (the spin about it is what an elongated body's silhouettes
-    show least); the best ``candidates`` go on."""
+    """A tumble's fit starts from the steady fit and, where that holds over part of the
+    track only, from ``2 × tumble_spin_steps`` more starts, its ω shifted by multiples of
+    ``tumble_spin_step × |ω|`` along the carved body's axis of least moment (the spin about
+    it is what an elongated body's silhouettes show least); the best ``candidates`` of one
+    quick round go on."""
     disagree_px: float = 2.0
     disagree_share: float = 0.5
     """A silhouette is left out of the fit, the carving and the check where more than

@@ -108,11 +108,12 @@ def test_silhouettes_of_two_bodies_are_not_taken_for_one(scene):
     mixed = dict(contours)
     index = [frames.index(f) for f in late]
     mixed.update(_contours(cameras, other.mesh, late, centres[index], rotations[index]))
-    # neither a steady spin nor a tumble explains two bodies
+    # neither a steady spin nor a tumble explains two bodies (the tumble from one start)
+    config = dataclasses.replace(TangencyConfig(), tumble_spin_steps=0)
     with pytest.raises(
         GeometryError, match=r"steady spin: the tangencies miss a rigid body .*; as a tumble: "
     ):
-        reconstruct_by_tangency(mixed, raw, cameras, FPS, G, voxels=48)
+        reconstruct_by_tangency(mixed, raw, cameras, FPS, G, config, voxels=48)
 
 
 def test_a_silhouette_merged_with_another_fragment_in_one_view_is_left_out(scene):

@@ -85,6 +85,9 @@ class TangencyMotion:
     stages : tuple of (float, float)
         Each window of the growing fit: its half-length (s) and the best fit's robust
         residual scale (mm): where a steady spin stops explaining a tumble.
+    stage_fits : tuple of ndarray
+        Each window's best ``θ`` (as ``stages``): a tumble starts from the last steady one
+        that holds.
     excluded : tuple of (int, str)
         ``(frame, camera id)`` of the silhouettes that disagree with the motion while the
         other camera's of the same instant agrees (``TangencyConfig.disagree_px``): left out
@@ -104,6 +107,7 @@ class TangencyMotion:
     frames: np.ndarray
     inertia: np.ndarray | None = None
     stages: tuple[tuple[float, float], ...] = ()
+    stage_fits: tuple[np.ndarray, ...] = ()
     excluded: tuple[tuple[int, str], ...] = ()
 
     def times_s(self, frames: np.ndarray) -> np.ndarray:
@@ -749,14 +753,15 @@ def fit_tangency_motion(
         if not candidates:
             raise GeometryError("no motion makes the tangencies of the first frames usable")
     else:
-        # the steady fit, its spin also shifted along the body's axis of least moment: an
-        # elongated body's silhouettes hardly change as it turns about that axis, so a
-        # steady fit leaves that part of ω the least certain. The window grows on from the
-        # steady fit's, which its poses explain.
+        # the steady fit, its spin also shifted along the body's axis of least moment where
+        # it holds over part of the track only: an elongated body's silhouettes hardly
+        # change as it turns about that axis, so a steady fit of a few milliseconds leaves
+        # that part of ω the least certain. The window grows on from the steady fit's,
+        # which its poses explain.
         rate = float(np.linalg.norm(start.omega_rad_s))
-        steps = config.tumble_spin_step * np.arange(
-            -config.tumble_spin_steps, config.tumble_spin_steps + 1
-        )
+        whole = bool(start.stages) and start.stages[-1][0] >= float(np.max(np.abs(times)))
+        shifts = 0 if whole else config.tumble_spin_steps
+        steps = config.tumble_spin_step * np.arange(-shifts, shifts + 1)
         candidates = [
             np.concatenate(
                 [
@@ -778,12 +783,17 @@ def fit_tangency_motion(
         spans.append(min(2.0 * spans[-1], longest))
     fits: list[tuple[np.ndarray, float, np.ndarray, np.ndarray, np.ndarray]] = []
     stages: list[tuple[float, float]] = []
+    stage_fits: list[np.ndarray] = []
     for i, span_s in enumerate(spans):
         problem = problem_within(span_s, config.frames)
-        fits = [
-            _fit(problem, theta, prior, conditions, scale_mm)
-            for theta in (candidates if i == 0 else [f[0] for f in fits])
-        ]
+        starts = candidates if i == 0 else [f[0] for f in fits]
+        if len(starts) > config.candidates:  # the best few of one quick round go on
+            quick = [
+                _fit(problem, theta, prior, conditions, scale_mm, rounds=1) for theta in starts
+            ]
+            order = np.argsort([f[1] for f in quick], kind="stable")[: config.candidates]
+            starts = [quick[j][0] for j in order]
+        fits = [_fit(problem, theta, prior, conditions, scale_mm) for theta in starts]
         best = min(f[1] for f in fits)
         if np.isfinite(best) and screened(problem, min(fits, key=lambda f: f[1])[0]):
             problem = problem_within(span_s, config.frames)
@@ -799,6 +809,7 @@ def fit_tangency_motion(
         leader = fits[0]
         r, _, _ = problem.residuals(leader[0], leader[2], leader[3])
         stages.append((float(span_s), 1.4826 * float(np.median(np.abs(r)))))
+        stage_fits.append(leader[0].copy())
     theta, _, v1, v2, jac = min(fits, key=lambda f: f[1])
     r, _, _ = problem.residuals(theta, v1, v2)
     # every frame, for the carving, against the views of the fit
@@ -845,6 +856,7 @@ def fit_tangency_motion(
         frames=frames[slots],
         inertia=None if start_inertia is None else _inertia(theta, start_inertia),
         stages=tuple(stages),
+        stage_fits=tuple(stage_fits),
         excluded=tuple(
             (int(frames[s]), ids[k]) for s, k in zip(*np.nonzero(excluded), strict=True)
         ),

@@ -127,17 +127,47 @@ def _tumble_explains_more(steady: _Carved, tumble: _Carved) -> bool:
     return bool(gain > 5.0 * np.log(views))
 
 
-def _tumble_start(steady: _Carved, args: tuple, carving: tuple, config: TangencyConfig) -> _Carved:
+def _tumble_start(
+    steady: _Carved,
+    contours_by_frame: Mapping[int, Mapping[str, np.ndarray]],
+    carving: tuple,
+    config: TangencyConfig,
+) -> _Carved:
     """The steady fit and carved body a tumble starts from: the whole track's where its
-    residuals are within the robust loss's scale, else those of the longest window where
-    they are, or of the first window (a tumble drifts from any steady spin as the window
-    grows)."""
+    residuals are within the robust loss's scale, else the fit of the longest window where
+    they are (a tumble drifts from any steady spin as the window grows), carved from the
+    frames of that window.
+
+    Raises ``GeometryError`` where they are not within it even in the first window: over a
+    window where the fastest rate searched turns a radian, a tumble differs little from a
+    steady spin, so no tumble explains what the steady fit misses there."""
     motion = steady.motion
     if steady.rms_px <= config.huber_px:
         return steady
-    holds = [span for span, rms in motion.stages if rms / motion.pixel_mm <= config.huber_px]
-    span = max(holds) if holds else motion.stages[0][0]
-    return _carve(fit_tangency_motion(*args, max_span_s=span), *carving)
+    holds = [
+        i for i, (_, rms) in enumerate(motion.stages) if rms / motion.pixel_mm <= config.huber_px
+    ]
+    if not holds:
+        span, rms = motion.stages[0]
+        raise GeometryError(
+            f"not tried: a steady spin misses by {rms / motion.pixel_mm:.2f} px already "
+            f"within {span * 1e3:.1f} ms"
+        )
+    last = max(holds)
+    theta, span = motion.stage_fits[last], motion.stages[last][0]
+    within = [
+        f for f in contours_by_frame if abs(f - motion.reference_frame) <= span * motion.fps + 1e-9
+    ]
+    window = dataclasses.replace(
+        motion,
+        position_mm=theta[:3].copy(),
+        velocity_mm_s=theta[3:6].copy(),
+        omega_rad_s=theta[6:9].copy(),
+        frames=np.array(sorted(within), dtype=np.int64),
+        stages=motion.stages[: last + 1],
+        stage_fits=motion.stage_fits[: last + 1],
+    )
+    return _carve(window, *carving)
 
 
 def reconstruct_by_tangency(
@@ -183,7 +213,7 @@ def reconstruct_by_tangency(
     tumble_fault = ""
     if config.tumble:
         try:
-            start = _tumble_start(steady, args, carving, config)
+            start = _tumble_start(steady, contours_by_frame, carving, config)
             inertia = np.asarray(start.mesh.moment_inertia, dtype=np.float64)
             tumble = _carve(
                 fit_tangency_motion(*args, start=start.motion, inertia=inertia), *carving
