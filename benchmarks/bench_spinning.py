@@ -183,12 +183,18 @@ def main(argv: list[str] | None = None) -> int:
         "--volumes", default="", help="volume range LOW,HIGH in mm³ (default: the generator's)"
     )
     parser.add_argument("--output", default="", help="write the per-fragment table to this CSV")
+    parser.add_argument(
+        "--summarize", default="", help="print the summaries of a table written by --output"
+    )
     parser.add_argument("--sfm", default="auto", choices=("auto", "never"))
     parser.add_argument("--tangency", default="first", choices=("first", "auto", "never"))
     parser.add_argument(
         "--no-tumble", action="store_true", help="fit steady spins only (shape.tangency.tumble off)"
     )
     args = parser.parse_args(argv)
+    if args.summarize:
+        _summarize(pd.read_csv(args.summarize, keep_default_na=False, na_values=[""]))
+        return 0
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     shape = PipelineConfig().shape
     shape = dataclasses.replace(
@@ -237,6 +243,15 @@ def main(argv: list[str] | None = None) -> int:
     print(table.round(3).to_string(index=False))
     if args.output:
         table.to_csv(args.output, index=False)
+    _summarize(table)
+    print(f"\nload before {load:.2f}; {time.perf_counter() - started:.0f} s in all")
+    return 0
+
+
+def _summarize(table: pd.DataFrame) -> None:
+    """Per scenario, for issue 14's population (and its fragments with poses), and per
+    shape family."""
+    table = table.assign(spin_source=table.spin_source.fillna(""))
     for scenario, group in table.groupby("scenario"):
         print(
             f"\n{scenario}: {len(group)} fragments; median velocity vector error smoothed "
@@ -268,6 +283,17 @@ def main(argv: list[str] | None = None) -> int:
             f"{target.bound_holds.mean():.2f}; 90 % interval holds "
             f"{target.interval_holds.mean():.2f}; shape stage max {target.shape_s.max():.1f} s"
         )
+        posed = target[target.method.isin(["sfm", "tangency"])]
+        if len(posed):
+            print(
+                f"{fast}, d_eq ≥ 12 mm, with poses: {len(posed)} fragments; free-flight "
+                f"velocity {posed.flight_velocity_error_pct.median():.3f} %, speed "
+                f"{posed.flight_speed_error_pct.median():.3f} %; spin within 1 % "
+                f"{int((posed.spin_error_pct.abs() <= 1.0).sum())}/{len(posed)}; volume "
+                f"|error| median {posed.volume_error_pct.abs().median():.1f} %; launch within "
+                f"2σ {np.mean(posed.launch_z_max <= 2.0):.2f}; shape stage median "
+                f"{posed.shape_s.median():.1f} s, max {posed.shape_s.max():.1f} s"
+            )
     for (scenario, kind), group in table.groupby(["scenario", "shape_kind"]):
         print(
             f"{scenario} {kind}: {len(group)} fragments; bound holds "
@@ -279,8 +305,6 @@ def main(argv: list[str] | None = None) -> int:
             f"({dict(group.spin_source.value_counts())}); methods "
             f"{dict(group.method.value_counts())}"
         )
-    print(f"\nload before {load:.2f}; {time.perf_counter() - started:.0f} s in all")
-    return 0
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """How far the tumble's fit lands from the truth: per turning track of synthesized tumbling
 experiments, the tangency residual of the true motion and of the fitted tumble in each of the
-fit's growing windows, and their moments of inertia.
+fit's growing windows, their moments of inertia and the silhouettes the fit left out.
 
 The true motion (centre of mass, velocity and ω at the fit's reference frame, the mesh's
 inertia turned into the fit's object frame) is scored with the fit's own residuals
@@ -41,6 +41,17 @@ from fragtrack.tracking.frontier import hull_rays
 def _ratios(inertia: np.ndarray) -> str:
     moments = np.linalg.eigvalsh(inertia)
     return " : ".join(f"{m / moments[0]:.2f}" for m in moments)
+
+
+def _left_out(excluded: tuple[tuple[int, str], ...]) -> str:
+    """The silhouettes the fit left out, per camera: how many and their frames' range."""
+    if not excluded:
+        return "no silhouette"
+    parts = []
+    for camera in sorted({c for _, c in excluded}):
+        frames = sorted(f for f, c in excluded if c == camera)
+        parts.append(f"{camera} {len(frames)} ({frames[0]}–{frames[-1]})")
+    return ", ".join(parts)
 
 
 def _true_rms_px(root: Path, track_id: int, config: PipelineConfig) -> str:
@@ -125,6 +136,7 @@ def _true_rms_px(root: Path, track_id: int, config: PipelineConfig) -> str:
         f"fit ({'tumble' if motion.inertia is not None else 'steady'}) "
         + ", ".join(f"{rms / motion.pixel_mm:.2f}" for _, rms in motion.stages)
         + (f"; moments {_ratios(motion.inertia)}" if motion.inertia is not None else "")
+        + f"; left out {_left_out(motion.excluded)}"
         if motion is not None
         else "fit: none"
     )
