@@ -25,8 +25,11 @@ The tangencies depend on ω with many local minima over a track that turns sever
 the fit grows in time: a grid of ω (directions × rates) on a window short enough that the
 fastest rate turns about one radian, local fits of the best few candidates, then the window
 doubled about the reference frame, each fit started from the last, until it covers the
-track; the candidate with the smallest robust cost wins. A tumble is fitted the same way,
-from a steady fit and the inertia of the body carved with it.
+track; the candidate with the smallest robust cost wins. After each window, a silhouette
+most of whose pairs miss while the other camera's of the same instant agrees (another
+fragment merged into one view) is left out. A tumble is fitted the same way, from a steady
+fit and the inertia of the body carved with it, and from starts whose spin is shifted along
+that body's axis of least moment.
 """
 
 from __future__ import annotations
