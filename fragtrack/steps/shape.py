@@ -155,6 +155,7 @@ def reconstruct_one(
                 spin_rad_s=rotating.spin_rad_s,
                 views=rotating.attempted,
                 residual_px=rotating.reprojection_error_px,
+                silhouettes_left_out=rotating.silhouettes_dropped,
             )
             if rotating.motion is not None:
                 inertia = rotating.motion.inertia

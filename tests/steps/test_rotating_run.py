@@ -121,3 +121,4 @@ def test_a_tumbling_fragment_gets_the_tumble(tumbling_run: Path) -> None:
     assert np.linalg.norm(launch - velocity) / np.linalg.norm(velocity) < 0.01
     _, extras = read_mesh_glb(store / "meshes" / f"{int(row['track_id'])}.glb")
     assert extras.get("rotation_model") == "tumble" and len(extras["inertia_ratios"]) == 3
+    assert extras["silhouettes_left_out"] == 0  # one fragment: no silhouette merges another
