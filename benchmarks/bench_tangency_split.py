@@ -19,6 +19,7 @@ import dataclasses
 import os
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -158,11 +159,25 @@ def sfm_off() -> PipelineConfig:
     return dataclasses.replace(config, shape=shape)
 
 
-def prepare(root: Path, synth: SynthConfig, config: PipelineConfig) -> None:
-    """Synthesize and run the experiment under ``root`` unless its store is there."""
-    if not (root / "store").exists():
-        synthesize_archive(root / "archive", synth)
-        run_archive_in_process(root / "archive", ArtifactStore(root / "store"), config)
+def prepared(
+    seeds: str,
+    distance_mm: float,
+    scenario: str,
+    fragments: int,
+    keep: str,
+    config: PipelineConfig,
+) -> Iterator[tuple[int, Path]]:
+    """Per seed of ``seeds`` (comma-separated), a folder with the experiment's ``archive``
+    and the ``store`` of its run, synthesized and run unless ``keep``'s already holds them
+    (``keep`` empty: a temporary folder, removed after)."""
+    for seed in (int(s) for s in seeds.split(",")):
+        with tempfile.TemporaryDirectory(prefix="fragtrack-bench-tangency-") as tmp:
+            root = Path(keep) / f"seed-{seed}" if keep else Path(tmp)
+            if not (root / "store").exists():
+                synth = synth_config(seed, distance_mm, scenario, fragments)
+                synthesize_archive(root / "archive", synth)
+                run_archive_in_process(root / "archive", ArtifactStore(root / "store"), config)
+            yield seed, root
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -176,17 +191,16 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     load = os.getloadavg()[0]
     config = sfm_off()
-    for seed in (int(s) for s in args.seeds.split(",")):
-        synth = synth_config(seed, args.distance, args.scenario, args.fragments)
-        with tempfile.TemporaryDirectory(prefix="fragtrack-bench-split-") as tmp:
-            root = Path(args.keep) / f"seed-{seed}" if args.keep else Path(tmp)
-            prepare(root, synth, config)
-            for track_id, fit_s, rest_s, check_s, status in _split(root, config):
-                print(
-                    f"seed {seed} track {track_id}: steady fit {fit_s:.1f} s, tumble and "
-                    f"carvings {rest_s:.1f} s, explained-silhouette check {check_s:.1f} s "
-                    f"({status})"
-                )
+    experiments = prepared(
+        args.seeds, args.distance, args.scenario, args.fragments, args.keep, config
+    )
+    for seed, root in experiments:
+        for track_id, fit_s, rest_s, check_s, status in _split(root, config):
+            print(
+                f"seed {seed} track {track_id}: steady fit {fit_s:.1f} s, tumble and "
+                f"carvings {rest_s:.1f} s, explained-silhouette check {check_s:.1f} s "
+                f"({status})"
+            )
     print(f"load before {load:.2f}")
     return 0
 

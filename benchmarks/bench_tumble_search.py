@@ -17,14 +17,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from benchmarks.bench_tangency_split import fragment_of, prepare, sfm_off, synth_config
+from benchmarks.bench_tangency_split import fragment_of, prepared, sfm_off
 from fragtrack.config import PipelineConfig
 from fragtrack.errors import GeometryError
 from fragtrack.io.archive import open_experiment
@@ -160,17 +159,14 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     load = os.getloadavg()[0]
     config = sfm_off()
-    for seed in (int(s) for s in args.seeds.split(",")):
-        synth = synth_config(seed, args.distance, "tumbling", args.fragments)
-        with tempfile.TemporaryDirectory(prefix="fragtrack-bench-tumble-") as tmp:
-            root = Path(args.keep) / f"seed-{seed}" if args.keep else Path(tmp)
-            prepare(root, synth, config)
-            outputs = ExperimentStore(ArtifactStore(root / "store"), "exp-000")
-            for track_id in outputs.track_ids():
-                try:
-                    print(f"seed {seed} " + _true_rms_px(root, track_id, config))
-                except GeometryError as error:
-                    print(f"seed {seed} track {track_id}: no fit ({error})")
+    experiments = prepared(args.seeds, args.distance, "tumbling", args.fragments, args.keep, config)
+    for seed, root in experiments:
+        outputs = ExperimentStore(ArtifactStore(root / "store"), "exp-000")
+        for track_id in outputs.track_ids():
+            try:
+                print(f"seed {seed} " + _true_rms_px(root, track_id, config))
+            except GeometryError as error:
+                print(f"seed {seed} track {track_id}: no fit ({error})")
     print(f"load before {load:.2f}")
     return 0
 
