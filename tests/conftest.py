@@ -63,7 +63,8 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     ``item._nodeid`` in each worker; pytest 9 keeps the id in ``item._id`` instead, so the
     suffix is lost and the group's tests spread over all workers (each starting its own
     Prefect server). This applies the same suffix where pytest 9 reads it; it does nothing
-    when the suffix is already there or outside a loadgroup worker.
+    when the suffix is already there or outside a loadgroup worker. A test of no group that
+    uses a module-scoped fixture joins its module's group (:func:`_module_group`).
     """
     if not getattr(config.option, "loadgroup", False):
         return
@@ -77,10 +78,22 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
                 str(mark.args[0] if mark.args else mark.kwargs.get("name", "default"))
                 for mark in item.iter_markers("xdist_group")
             }
-        )
+        ) or _module_group(item)
         suffix = "@" + "_".join(names)
         if names and not item.nodeid.endswith(suffix) and hasattr(item, "_id"):
             item._id = coerce_node_id(item.nodeid + suffix)
+
+
+def _module_group(item: pytest.Item) -> list[str]:
+    """A group of its module for a test without one that uses a module-scoped fixture, so
+    that the fixture is built once, not once per worker."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return []
+    for definitions in info.name2fixturedefs.values():
+        if any(d.scope == "module" for d in definitions):
+            return [item.nodeid.split("::")[0].replace("/", ".")]
+    return []
 
 
 S3_CREDENTIALS = {"AWS_ACCESS_KEY_ID": "testing", "AWS_SECRET_ACCESS_KEY": "testing"}
