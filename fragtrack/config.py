@@ -500,6 +500,7 @@ class TangencyConfig(Checked):
         "min_margin": (None, None),
         "inertia_axes_sigma_rad": (1e-06, None),
         "inertia_ratio_sigma": (1e-06, None),
+        "tumble_measured_share": (1e-06, 1),
         "tumble_spin_step": (0, None),
         "tumble_spin_steps": (0, None),
         "disagree_px": (1e-03, None),
@@ -559,6 +560,11 @@ class TangencyConfig(Checked):
     """Prior widths of the tumble's principal axes (rad) and of the log ratios of its second
     moments of mass, about the carved body's: wide, they only hold what the tangencies leave
     free."""
+    tumble_measured_share: float = 0.5
+    """A tumble is believed only where the tangencies measure three combinations of its five
+    inertia parameters (what it adds to a steady spin over a short arc is the angular
+    acceleration of Euler's equations, three components): their standard uncertainty at most
+    this share of the prior's. Less, and its extra freedom only trades with the velocity."""
     tumble_spin_step: float = 0.125
     tumble_spin_steps: int = 4
     """A tumble's fit starts from the steady fit and, where that holds over part of the

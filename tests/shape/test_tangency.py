@@ -13,6 +13,7 @@ across the spin axis), which leave room for the discretisation.
 from __future__ import annotations
 
 import dataclasses
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ from fragtrack.config import TangencyConfig
 from fragtrack.errors import GeometryError, InputError
 from fragtrack.rigid_body import torque_free_motion
 from fragtrack.shape.rotating.tangency import fit_tangency_motion
-from fragtrack.shape.rotating.tangency_shape import reconstruct_by_tangency
+from fragtrack.shape.rotating.tangency_shape import reconstruct_by_tangency, tumble_measured
 from fragtrack.synth.shapes import rock
 from tests.fixtures_cameras import asymmetric_cam0, asymmetric_cam1
 from tests.shape.scenes import contours_of
@@ -206,3 +207,44 @@ def test_a_tumble_is_fitted_where_a_steady_spin_misses(tumbling_scene):
     true = np.linalg.eigvalsh(mesh.moment_inertia)
     assert fitted / fitted[0] == pytest.approx(true / true[0], rel=0.1)
     assert 0.98 * mesh.volume < result.mesh.volume < 1.05 * mesh.convex_hull.volume
+
+
+def test_a_tumble_whose_inertia_the_tangencies_leave_to_the_prior_is_not_believed(
+    tumbling_scene,
+):
+    """Over 5 ms (1.5 rad turned) of contours with 1 px of noise per vertex, the tumble's
+    extra parameters are not measured (its ω swings a few degrees): the steady spin is kept,
+    its velocity within its uncertainty."""
+    cameras, _, frames, _, velocity, contours, raw, _ = tumbling_scene
+    near = [f for f in frames if abs(f - MIDDLE) <= 32]
+    rng = np.random.default_rng(0)
+    noisy = {
+        f: {cid: c + rng.normal(0.0, 1.0, c.shape) for cid, c in contours[f].items()} for f in near
+    }
+    result = reconstruct_by_tangency(noisy, {f: raw[f] for f in near}, cameras, FPS, G, voxels=48)
+    motion = result.motion
+    assert motion.inertia is None and tumble_measured(motion, TangencyConfig()) == 0
+    sigma = np.sqrt(np.diag(motion.covariance)[3:6])
+    assert np.all(np.abs(motion.velocity_mm_s - velocity) < 3.0 * sigma), (
+        motion.velocity_mm_s - velocity,
+        sigma,
+    )
+
+
+def test_a_tumble_counts_the_inertia_combinations_its_covariance_measures():
+    config = TangencyConfig()
+    prior = np.r_[[config.inertia_axes_sigma_rad] * 3, [config.inertia_ratio_sigma] * 2]
+    turn = Rotation.from_rotvec([0.3, -0.7, 0.4]).as_matrix()
+    basis = np.eye(5)
+    basis[:3, :3] = turn  # measured combinations that mix the parameters
+    for measured in range(6):
+        shares = np.r_[np.full(measured, 0.2), np.full(5 - measured, 0.9)]
+        covariance = np.eye(14)
+        block = basis @ np.diag(shares**2) @ basis.T
+        covariance[9:, 9:] = block * np.outer(prior, prior)
+        tumble = SimpleNamespace(inertia=np.eye(3), covariance=covariance)
+        assert tumble_measured(tumble, config) == measured
+    steady = SimpleNamespace(inertia=None, covariance=np.eye(9))
+    assert tumble_measured(steady, config) == 0
+    covariance[9, 9] = np.nan
+    assert tumble_measured(SimpleNamespace(inertia=np.eye(3), covariance=covariance), config) == 0

@@ -6,7 +6,8 @@ the origin at the centre of mass. The tangencies of a steady spin leave the cent
 along the spin axis free (every point of the axis follows a parabola); the carved body's
 centroid sets it. A tumble is then fitted from the steady fit and the carved body's inertia,
 and carved in turn; it replaces the steady spin where its tangencies match better by more
-than its five extra parameters explain (the Bayesian information criterion over the views).
+than its five extra parameters explain (the Bayesian information criterion over the views),
+and only where the tangencies measure its angular acceleration (:func:`tumble_measured`).
 A fit is kept only if its tangencies match to the contour noise (``max_rms_px``) and the
 carved body, posed in each frame, explains every carved silhouette (``min_margin``): a wrong
 motion carves the body smaller than some silhouette.
@@ -118,6 +119,50 @@ def _fault(carved: _Carved, config: TangencyConfig) -> str:
     return ""
 
 
+def tumble_measured(motion: TangencyMotion, config: TangencyConfig) -> int:
+    """How many independent combinations of a tumble's inertia parameters ``(a, q)`` its
+    tangencies measure: eigenvalues of their covariance, in units of the prior's, whose
+    standard uncertainty is at most ``tumble_measured_share`` (0 for a steady spin).
+
+    Examples
+    --------
+    A tumble whose covariance is its prior's measures nothing:
+
+    >>> from types import SimpleNamespace
+    >>> config = TangencyConfig()
+    >>> sigma = np.r_[[config.inertia_axes_sigma_rad] * 3, [config.inertia_ratio_sigma] * 2]
+    >>> covariance = np.eye(14)
+    >>> covariance[9:, 9:] = np.diag(sigma**2)
+    >>> tumble_measured(SimpleNamespace(inertia=np.eye(3), covariance=covariance), config)
+    0
+    >>> covariance[9:12, 9:12] /= 100.0  # the axes measured to a tenth of the prior
+    >>> tumble_measured(SimpleNamespace(inertia=np.eye(3), covariance=covariance), config)
+    3
+    """
+    if motion.inertia is None:
+        return 0
+    prior = np.concatenate(
+        [np.full(3, config.inertia_axes_sigma_rad), np.full(2, config.inertia_ratio_sigma)]
+    )
+    covariance = motion.covariance[9:14, 9:14] / np.outer(prior, prior)
+    if not np.all(np.isfinite(covariance)):
+        return 0
+    variances = np.linalg.eigvalsh(0.5 * (covariance + covariance.T))
+    return int(np.count_nonzero(variances <= config.tumble_measured_share**2))
+
+
+def _tumble_fault(tumble: _Carved, config: TangencyConfig) -> str:
+    """Why a tumble is not believed, or ``""``: :func:`_fault`, or fewer than three of its
+    inertia combinations measured (:func:`tumble_measured`)."""
+    measured = tumble_measured(tumble.motion, config)
+    if measured < 3:
+        return (
+            f"the tangencies measure {measured} of its inertia's 5 combinations (3 needed: "
+            "the track shows no angular acceleration)"
+        )
+    return _fault(tumble, config)
+
+
 def _tumble_explains_more(steady: _Carved, tumble: _Carved) -> bool:
     """Whether the tumble's five more parameters are worth their residuals, by the Bayesian
     information criterion over the views (a contour's error enters all its pairs, so the
@@ -221,7 +266,7 @@ def reconstruct_by_tangency(
         except GeometryError as error:
             tumble_fault = str(error)
         else:
-            tumble_fault = _fault(tumble, config)
+            tumble_fault = _tumble_fault(tumble, config)
             if tumble_fault == "" and (
                 _fault(steady, config) != "" or _tumble_explains_more(steady, tumble)
             ):
