@@ -419,9 +419,15 @@ FRAGMENTS = TableSchema(
             "float64",
             "standard uncertainty of the spin axis: RMS angle between fitted and true axis",
         ),
+        (
+            "rotation_note",
+            "string",
+            "why a fragment found turning has no poses: each method tried and its reason "
+            "('; '-separated), so it got the smallest hull of one instant; empty otherwise",
+        ),
     ),
-    version=5,  # 2: spin_rad_s, the sfm method; 3: the free-flight launch; 4: uncertainties;
-    # 5: the spin's axis and uncertainties
+    version=6,  # 2: spin_rad_s, the sfm method; 3: the free-flight launch; 4: uncertainties;
+    # 5: the spin's axis and uncertainties; 6: rotation_note
 )
 
 ALL_SCHEMAS: dict[str, TableSchema] = {

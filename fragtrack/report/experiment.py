@@ -57,7 +57,8 @@ def experiment_report(
         lines.append(
             f"| {row.track_id} | {row.status} | {row.volume_bound_mm3:.0f} | "
             f"{row.volume_mm3:.0f} ({row.volume_lo_mm3:.0f}–{row.volume_hi_mm3:.0f}) | "
-            f"{row.mass_g:.3f} | {row.speed_mm_s / 1000:.3f} | {row.error} |"
+            f"{row.mass_g:.3f} | {row.speed_mm_s / 1000:.3f} | "
+            f"{row.error or getattr(row, 'rotation_note', '')} |"
         )
     problems = list(problems)
     if problems:

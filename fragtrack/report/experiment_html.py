@@ -119,7 +119,7 @@ def results_rows(fragments: pd.DataFrame) -> tuple[list[list[object]], list[str]
                     _f(row, "kinetic_energy_launch_j"), _f(row, "kinetic_energy_launch_sigma_j")
                 ),
                 number(_f(row, "spin_rad_s")),
-                row["error"],
+                row["error"] or row.get("rotation_note", ""),
             ]
         )
         classes.append("failed" if row["status"] == "failed" else "")

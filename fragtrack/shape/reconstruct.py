@@ -258,6 +258,7 @@ def reconstruct_fragment(
     )
     row["mesh_file"] = f"meshes/{int(track_id)}.glb" if hull.ok else ""
     row.update(spin_columns(None))
+    row["rotation_note"] = ""
     return row, (hull.mesh if hull.ok else None)
 
 
@@ -281,5 +282,6 @@ def failed_row(
         prior_extrapolated=False,
         mesh_file="",
         spin_source="",
+        rotation_note="",
     )
     return row

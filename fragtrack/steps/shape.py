@@ -98,8 +98,10 @@ def reconstruct_one(
         hull, inputs.contours_by_frame, inputs.positions_mm, cameras, shape.pixel_band_px
     )
     turning = margin < 0.0 or area_screened(hull)
-    rotating = (
-        _rotating(experiment, inputs, cameras, shape, track_id, gravity_mm_s2) if turning else None
+    rotating, failures = (
+        _rotating(experiment, inputs, cameras, shape, track_id, gravity_mm_s2)
+        if turning
+        else (None, [])
     )
     frames = instant_frames(inputs.contours_by_frame, 2 * shape.max_frames)
     if rotating is not None:
@@ -135,6 +137,10 @@ def reconstruct_one(
             prior=prior,
             hull=hull,
         )
+        if turning:
+            row["rotation_note"] = "; ".join(failures) or (
+                "no method for a turning fragment is on (shape.tangency.mode, shape.sfm.mode)"
+            )
     if turning and row["spin_source"] not in ("sfm", "tangency", "tumble"):
         period = silhouette_period(
             inputs.contours_by_frame, inputs.positions_mm, cameras, experiment.fps
@@ -241,10 +247,12 @@ def _rotating(
     shape: ShapeConfig,
     track_id: int,
     gravity_mm_s2: np.ndarray,
-) -> RotatingResult | None:
+) -> tuple[RotatingResult | None, list[str]]:
     """The motion and carved shape of a fragment that turns: by SfM (``shape.sfm.mode``) and
     by its epipolar tangencies (``shape.tangency.mode``), in the order the modes say; None
-    when both are off or fail (the reasons are logged: a problem of the fragment's step)."""
+    when both are off or fail. The second item: ``"method: reason"`` of each failure (also
+    logged: a problem of the fragment's step)."""
+    failures: list[str] = []
     methods = []
     if shape.tangency.mode == "first":
         methods.append("tangency")
@@ -255,7 +263,7 @@ def _rotating(
     for method in methods:
         try:
             if method == "tangency":
-                return reconstruct_by_tangency(
+                result = reconstruct_by_tangency(
                     inputs.contours_by_frame,
                     inputs.positions_mm,
                     cameras,
@@ -266,8 +274,9 @@ def _rotating(
                     pad_px=shape.sfm.pad_px,
                     pixel_band_px=shape.pixel_band_px,
                 )
+                return result, failures
             sources = {camera_id: experiment.frames(camera_id) for camera_id in cameras}
-            return reconstruct_rotating(
+            result = reconstruct_rotating(
                 inputs.contours_by_frame,
                 inputs.positions_mm,
                 cameras,
@@ -277,9 +286,11 @@ def _rotating(
                 shape.sfm,
                 pixel_band_px=shape.pixel_band_px,
             )
+            return result, failures
         except (GeometryError, FrameReadError) as exc:
             log.warning("%s failed (track %s): %s", method, track_id, exc)
-    return None
+            failures.append(f"{method}: {exc}")
+    return None, failures
 
 
 def _update_motion(row: dict[str, object], rows: pd.DataFrame) -> None:

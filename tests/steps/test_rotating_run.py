@@ -13,6 +13,7 @@ concavities filled: +2 to +5 % on the benchmark's rocks) and inside its interval
 from __future__ import annotations
 
 import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -88,6 +89,27 @@ def test_a_turning_fragment_gets_spin_launch_and_volume_from_its_tangencies(run:
     assert abs(row["volume_mm3"] / volume - 1.0) < 0.08
     assert row["volume_lo_mm3"] <= volume <= row["volume_hi_mm3"]
     assert volume <= row["volume_bound_hi_mm3"]
+    assert row["rotation_note"] == ""
+
+
+def test_a_turning_fragment_without_poses_says_why(run: Path, tmp_path: Path) -> None:
+    store = tmp_path / "store"
+    shutil.copytree(run / "store", store)
+    config = PipelineConfig()
+    shape = dataclasses.replace(
+        config.shape,
+        sfm=dataclasses.replace(config.shape.sfm, mode="never"),
+        tangency=dataclasses.replace(config.shape.tangency, min_frames=10_000),
+    )
+    (result,) = run_archive_in_process(
+        run / "archive", ArtifactStore(store), dataclasses.replace(config, shape=shape)
+    )
+    assert result.status == "completed", result
+    row = pd.read_parquet(store / EXPERIMENT / "fragments.parquet").iloc[0]
+    assert row["status"] == "ok" and row["method"] in ("cones", "parallel")
+    assert row["rotation_note"].startswith("tangency: ") and "needs 10000" in row["rotation_note"]
+    assert row["rotation_note"] in (store / EXPERIMENT / "report.md").read_text()
+    assert row["rotation_note"] in (store / EXPERIMENT / "report.html").read_text()
 
 
 def test_its_track_is_centred_on_the_fitted_centre_of_mass(run: Path) -> None:

@@ -535,6 +535,7 @@ def rotating_row(
     row["mesh_file"] = f"meshes/{int(track_id)}.glb"
     tumble = result.motion is not None and result.motion.inertia is not None
     row.update(spin_columns(result.spin, source="tumble" if tumble else result.method))
+    row["rotation_note"] = ""
     return row
 
 
