@@ -151,6 +151,7 @@ def _one(root: Path, synth: SynthConfig, config: PipelineConfig) -> tuple[pd.Dat
                     else np.nan,
                     "shape_s": shape_s.get(track_id, np.nan),
                     "spin_source": first["spin_source"] if first is not None else "",
+                    "rotation_note": first["rotation_note"] if first is not None else "",
                     "spin_error_pct": 100.0
                     * (
                         first["spin_rad_s"]
@@ -252,6 +253,8 @@ def _summarize(table: pd.DataFrame) -> None:
     """Per scenario, for issue 14's population (and its fragments with poses), and per
     shape family."""
     table = table.assign(spin_source=table.spin_source.fillna(""))
+    if "rotation_note" in table:
+        table = table.assign(rotation_note=table.rotation_note.fillna(""))
     for scenario, group in table.groupby("scenario"):
         print(
             f"\n{scenario}: {len(group)} fragments; median velocity vector error smoothed "
@@ -283,6 +286,12 @@ def _summarize(table: pd.DataFrame) -> None:
             f"{target.bound_holds.mean():.2f}; 90 % interval holds "
             f"{target.interval_holds.mean():.2f}; shape stage max {target.shape_s.max():.1f} s"
         )
+        if "rotation_note" in target:
+            for row in target[target.rotation_note != ""].itertuples():
+                print(
+                    f"  no poses: {row.distance_mm:.0f} mm seed {row.seed} track {row.track_id} "
+                    f"({row.shape_kind}, {row.frames_used} frames used): {row.rotation_note}"
+                )
         posed = target[target.method.isin(["sfm", "tangency"])]
         if len(posed):
             print(
