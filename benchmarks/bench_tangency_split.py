@@ -6,7 +6,10 @@ Synthesizes ``rotating`` or ``tumbling`` experiments (as ``bench_spinning`` does
 this process with SfM off, then for every track that the turning test finds turning times
 :func:`fit_tangency_motion` alone and :func:`reconstruct_by_tangency` (fits + carvings +
 checks); their difference, less the check timed again on its result, is the rest. It prints
-the steady fit's residuals, the chosen model's, and the launch velocity's error of each.
+the steady fit's residuals, the chosen model's, and the launch velocity's error of each; and
+the tumble fitted whether or not it is kept, with the uncertainties of its inertia
+combinations in units of the prior's (a tumble is kept only with three at most
+``tumble_measured_share``).
 
 Run: ``.venv/bin/python -m benchmarks.bench_tangency_split [--seeds 15,16] [--distance 450]
 [--scenario rotating|tumbling] [--fragments 2] [--keep DIR]``.
@@ -34,7 +37,11 @@ from fragtrack.io.store import ArtifactStore
 from fragtrack.shape.hull import fragment_hull
 from fragtrack.shape.reconstruct import fragment_inputs
 from fragtrack.shape.rotating.tangency import fit_tangency_motion
-from fragtrack.shape.rotating.tangency_shape import reconstruct_by_tangency
+from fragtrack.shape.rotating.tangency_shape import (
+    _carve,
+    _tumble_start,
+    reconstruct_by_tangency,
+)
 from fragtrack.shape.rotating.turning import instant_frames, pose_margin, rigid_margin
 from fragtrack.steps.archive import run_archive_in_process
 from fragtrack.steps.track import tracking_cameras
@@ -58,6 +65,27 @@ def fragment_of(truth: pd.DataFrame, positions: dict[int, np.ndarray]) -> int:
         rows[["tx_mm", "ty_mm", "tz_mm"]].to_numpy() - positions[frame], axis=1
     )
     return int(rows["fragment_id"].iloc[int(np.argmin(distance))])
+
+
+def _tumble_report(args: tuple, carving: tuple, truth, fragment_id: int, tangency) -> str:
+    """The tumble fitted from the steady fit as :func:`reconstruct_by_tangency` does, kept
+    or not: its residuals, velocity error and the standard uncertainties of its five
+    inertia combinations in units of the prior's (what ``tumble_measured`` counts)."""
+    steady = _carve(fit_tangency_motion(*args, tangency), *carving)
+    try:
+        start = _tumble_start(steady, carving[0], carving, tangency)
+        inertia = np.asarray(start.mesh.moment_inertia, dtype=np.float64)
+        tumble = fit_tangency_motion(*args, tangency, start=start.motion, inertia=inertia)
+    except GeometryError as exc:
+        return f"tumble: {exc}"
+    prior = np.r_[[tangency.inertia_axes_sigma_rad] * 3, [tangency.inertia_ratio_sigma] * 2]
+    covariance = tumble.covariance[9:14, 9:14] / np.outer(prior, prior)
+    shares = np.sqrt(np.clip(np.linalg.eigvalsh(0.5 * (covariance + covariance.T)), 0, None))
+    error = _launch_error_pct(truth, fragment_id, tumble.reference_frame, tumble.velocity_mm_s)
+    return (
+        f"tumble {tumble.rms_mm / tumble.pixel_mm:.2f} px, velocity {error:.3f} %, inertia "
+        f"uncertainties / prior {', '.join(f'{v:.3f}' for v in shares)}"
+    )
 
 
 def _split(root: Path, config: PipelineConfig) -> list[tuple[int, float, float, float, str]]:
@@ -122,6 +150,16 @@ def _split(root: Path, config: PipelineConfig) -> list[tuple[int, float, float, 
                 f" kept {kept} {motion.rms_mm / motion.pixel_mm:.2f} px, velocity "
                 f"{kept_error:.3f} %"
             )
+            carving = (
+                inputs.contours_by_frame,
+                inputs.positions_mm,
+                cameras,
+                shape.tangency,
+                shape.sfm.voxels,
+                shape.sfm.pad_px,
+                shape.pixel_band_px,
+            )
+            status += "; " + _tumble_report(args, carving, truth, fragment_id, shape.tangency)
             out.append((track_id, fit_s, total_s - fit_s - check_s, check_s, status))
         except GeometryError as exc:
             out.append((track_id, np.nan, np.nan, np.nan, str(exc)))
