@@ -7,6 +7,7 @@
 from fragtrack.segmentation.background import (
     BackgroundModel,
     build_background,
+    detection_records,
     estimate_noise_sigma,
     segment_frames,
 )
@@ -21,6 +22,7 @@ __all__ = [
     "BackgroundModel",
     "build_background",
     "contour_from_flat",
+    "detection_records",
     "estimate_noise_sigma",
     "outer_contour",
     "polygon_area",

@@ -620,6 +620,33 @@ def segment_frames(
         by the component's first pixel in raster order; ``detection_id`` counts from 0 in
         every frame.
     """
+    records = detection_records(
+        frames,
+        frame_numbers,
+        background_model,
+        config,
+        camera_id=camera_id,
+        experiment_id=experiment_id,
+        fps=fps,
+        segment=segment,
+    )
+    return from_records(records, DETECTIONS)
+
+
+def detection_records(
+    frames: np.ndarray,
+    frame_numbers: np.ndarray | list[int],
+    background_model: BackgroundModel,
+    config: SegmentationConfig,
+    *,
+    camera_id: str,
+    experiment_id: str,
+    fps: float,
+    segment: Callable[[np.ndarray], list[dict[str, object]]] | None = None,
+) -> list[dict[str, object]]:
+    """:func:`segment_frames`' rows as mappings, before they become a table: a caller that
+    segments many small batches builds one table of them all (a table's construction costs
+    about as much as segmenting a frame)."""
     stack = _check_stack(frames, "frames", allow_empty=True)
     numbers = np.asarray(frame_numbers, dtype=np.int64 if len(frame_numbers) == 0 else None)
     if numbers.shape != (len(stack),) or not np.issubdtype(numbers.dtype, np.integer):
@@ -657,4 +684,4 @@ def segment_frames(
                 detection_id=index,
             )
             records.append(row)
-    return from_records(records, DETECTIONS)
+    return records

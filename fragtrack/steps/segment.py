@@ -31,8 +31,8 @@ from fragtrack.io.frames import FrameSource
 from fragtrack.io.manifest import DigestMode, digest_frame_source, digest_value
 from fragtrack.io.maskrcnn_weights import file_digest, read_weights, resolve_weights
 from fragtrack.lifeline import end_with_parent
-from fragtrack.schema import DETECTIONS, empty
-from fragtrack.segmentation import BackgroundModel, build_background, segment_frames
+from fragtrack.schema import DETECTIONS, empty, from_records
+from fragtrack.segmentation import BackgroundModel, build_background, detection_records
 from fragtrack.steps.declared import Step, StepContext, WorkUnit
 from fragtrack.steps.opened import open_for_step
 
@@ -121,12 +121,12 @@ def segment_chunk(
     segment = frame_segmenter(model, config)
     source = experiment.frames(camera_id)
     numbers = list(numbers)
-    tables = []
+    records: list[dict[str, object]] = []
     # A few frames at a time: a chunk of 1024² frames would otherwise sit in memory whole.
     for start in range(0, len(numbers), _FRAMES_IN_MEMORY):
         frames, kept = _read_chunk(source, numbers[start : start + _FRAMES_IN_MEMORY], skipped)
-        tables.append(
-            segment_frames(
+        records.extend(
+            detection_records(
                 frames,
                 np.asarray(kept, dtype=np.int64),
                 model,
@@ -137,8 +137,7 @@ def segment_chunk(
                 segment=segment,
             )
         )
-    detections = concat_detections(tables)
-    return detections, skipped
+    return from_records(records, DETECTIONS), skipped
 
 
 @functools.lru_cache(maxsize=2)
