@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from fragtrack.compiled import compiled
 from fragtrack.errors import ArchiveError, FrameReadError
 from fragtrack.io.frames import FrameSource
 
@@ -224,11 +225,7 @@ class MrawSource(FrameSource):
             return np.array(raw).reshape(shape)
         if self.stored_bit_depth == 16:
             return np.frombuffer(raw, dtype="<u2").astype(np.uint16).reshape(shape)
-        triples = raw.reshape(-1, 3).astype(np.uint16)
-        pixels = np.empty((triples.shape[0], 2), dtype=np.uint16)
-        pixels[:, 0] = (triples[:, 0] << 4) | (triples[:, 1] >> 4)
-        pixels[:, 1] = ((triples[:, 1] & 0x0F) << 8) | triples[:, 2]
-        return pixels.reshape(shape)
+        return _unpack12(raw).reshape(shape)
 
     def close(self) -> None:
         fd, self._fd = getattr(self, "_fd", None), None
@@ -252,3 +249,16 @@ class MrawSource(FrameSource):
             recorded_frames=self.header.get("Original Total Frame"),
         )
         return summary
+
+
+@compiled
+def _unpack12(raw: np.ndarray) -> np.ndarray:
+    """(2n,) uint16 of 12-bit packed bytes (3n,): two pixels in three bytes, big-endian
+    (the first pixel's 8 high bits, its 4 low bits with the second's 4 high, the second's 8
+    low)."""
+    pixels = np.empty(2 * (len(raw) // 3), np.uint16)
+    for k in range(len(raw) // 3):
+        a, b, c = np.uint16(raw[3 * k]), np.uint16(raw[3 * k + 1]), np.uint16(raw[3 * k + 2])
+        pixels[2 * k] = (a << 4) | (b >> 4)
+        pixels[2 * k + 1] = ((b & 0x0F) << 8) | c
+    return pixels
