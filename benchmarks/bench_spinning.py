@@ -11,8 +11,8 @@ fragments were found turning, and the time of the shape stage per fragment.
 Run: ``.venv/bin/python -m benchmarks.bench_spinning [--frames 300] [--fragments 2]
 [--seeds 11,12] [--distances 300,600,900] [--bit-depth 8] [--shapes voronoi_cell,rock]
 [--volumes 905,20000] [--scenarios rotating,tumbling,clean] [--sfm auto|never]
-[--tangency first|auto|never] [--no-tumble] [--output FILE.csv]``. The true spin is the mean
-``|ω|`` over the frames of the fragment's track (a tumbling body's varies).
+[--tangency first|auto|never] [--no-tumble] [--min-frames N] [--output FILE.csv]``. The true
+spin is the mean ``|ω|`` over the frames of the fragment's track (a tumbling body's varies).
 """
 
 from __future__ import annotations
@@ -192,6 +192,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--no-tumble", action="store_true", help="fit steady spins only (shape.tangency.tumble off)"
     )
+    parser.add_argument(
+        "--min-frames",
+        type=int,
+        default=None,
+        help="frames with both silhouettes that make a tangency fit (default: the config's)",
+    )
     args = parser.parse_args(argv)
     if args.summarize:
         _summarize(pd.read_csv(args.summarize, keep_default_na=False, na_values=[""]))
@@ -201,7 +207,12 @@ def main(argv: list[str] | None = None) -> int:
     shape = dataclasses.replace(
         shape,
         sfm=dataclasses.replace(shape.sfm, mode=args.sfm),
-        tangency=dataclasses.replace(shape.tangency, mode=args.tangency, tumble=not args.no_tumble),
+        tangency=dataclasses.replace(
+            shape.tangency,
+            mode=args.tangency,
+            tumble=not args.no_tumble,
+            min_frames=args.min_frames or shape.tangency.min_frames,
+        ),
     )
     config = dataclasses.replace(PipelineConfig(), shape=shape)
     spin_range = tuple(float(v) for v in args.spin.split(",")) if args.spin else None
