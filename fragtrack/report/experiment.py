@@ -58,7 +58,7 @@ def experiment_report(
             f"| {row.track_id} | {row.status} | {row.volume_bound_mm3:.0f} | "
             f"{row.volume_mm3:.0f} ({row.volume_lo_mm3:.0f}–{row.volume_hi_mm3:.0f}) | "
             f"{row.mass_g:.3f} | {row.speed_mm_s / 1000:.3f} | "
-            f"{row.error or getattr(row, 'rotation_note', '')} |"
+            f"{_cell(row.error or getattr(row, 'rotation_note', ''))} |"
         )
     problems = list(problems)
     if problems:
@@ -78,3 +78,8 @@ def experiment_report(
         "",
     ]
     return "\n".join(lines)
+
+
+def _cell(text: str) -> str:
+    """Text for a Markdown table cell: its pipes escaped, on one line."""
+    return " ".join(str(text).split()).replace("|", "\\|")
