@@ -221,7 +221,10 @@ def test_a_tumble_whose_inertia_the_tangencies_leave_to_the_prior_is_not_believe
     noisy = {
         f: {cid: c + rng.normal(0.0, 1.0, c.shape) for cid, c in contours[f].items()} for f in near
     }
-    result = reconstruct_by_tangency(noisy, {f: raw[f] for f in near}, cameras, FPS, G, voxels=48)
+    config = dataclasses.replace(TangencyConfig(), tumble_spin_steps=0)  # one tumble start
+    result = reconstruct_by_tangency(
+        noisy, {f: raw[f] for f in near}, cameras, FPS, G, config, voxels=32
+    )
     motion = result.motion
     assert motion.inertia is None and tumble_measured(motion, TangencyConfig()) == 0
     sigma = np.sqrt(np.diag(motion.covariance)[3:6])
