@@ -24,7 +24,11 @@ from fragtrack.config import TangencyConfig
 from fragtrack.errors import GeometryError, InputError
 from fragtrack.rigid_body import torque_free_motion
 from fragtrack.shape.rotating.tangency import fit_tangency_motion
-from fragtrack.shape.rotating.tangency_shape import reconstruct_by_tangency, tumble_measured
+from fragtrack.shape.rotating.tangency_shape import (
+    _carve,
+    reconstruct_by_tangency,
+    tumble_measured,
+)
 from fragtrack.synth.shapes import rock
 from tests.fixtures_cameras import asymmetric_cam0, asymmetric_cam1
 from tests.shape.scenes import contours_of
@@ -251,3 +255,12 @@ def test_a_tumble_counts_the_inertia_combinations_its_covariance_measures():
     assert tumble_measured(steady, config) == 0
     covariance[9, 9] = np.nan
     assert tumble_measured(SimpleNamespace(inertia=np.eye(3), covariance=covariance), config) == 0
+
+
+def test_a_motion_that_leaves_no_silhouette_to_carve_with_is_a_geometry_error(scene):
+    cameras, _, _, _, _, contours, raw = scene
+    motion = fit_tangency_motion(contours, raw, cameras, FPS, G)
+    everything = tuple((f, cid) for f in contours for cid in cameras)
+    carving = (contours, raw, cameras, TangencyConfig(), 32, 8, 0.5)
+    with pytest.raises(GeometryError, match="both silhouettes"):
+        _carve(dataclasses.replace(motion, excluded=everything), *carving)

@@ -67,6 +67,11 @@ def _carve(
         for f, views in contours_by_frame.items()
         if all(cid in views for cid in cameras) and f in positions_mm and first <= f <= last
     }
+    if not both:
+        raise GeometryError(
+            f"no frame of {first}–{last} has both silhouettes and a position to carve with "
+            f"({len(left_out)} silhouettes left out as disagreeing with the motion)"
+        )
     carved = np.asarray(instant_frames(both, config.carve_frames), dtype=np.int64)
     distances, intrinsics, rotations, translations = silhouette_views(
         carved,
