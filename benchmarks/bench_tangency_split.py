@@ -67,11 +67,14 @@ def fragment_of(truth: pd.DataFrame, positions: dict[int, np.ndarray]) -> int:
     return int(rows["fragment_id"].iloc[int(np.argmin(distance))])
 
 
-def _tumble_report(args: tuple, carving: tuple, truth, fragment_id: int, tangency) -> str:
-    """The tumble fitted from the steady fit as :func:`reconstruct_by_tangency` does, kept
-    or not: its residuals, velocity error and the standard uncertainties of its five
-    inertia combinations in units of the prior's (what ``tumble_measured`` counts)."""
-    steady = _carve(fit_tangency_motion(*args, tangency), *carving)
+def _tumble_report(
+    steady_motion, args: tuple, carving: tuple, truth, fragment_id: int, tangency
+) -> str:
+    """The tumble fitted from the steady fit ``steady_motion`` as
+    :func:`reconstruct_by_tangency` does, kept or not: its residuals, velocity error and the
+    standard uncertainties of its five inertia combinations in units of the prior's (what
+    ``tumble_measured`` counts)."""
+    steady = _carve(steady_motion, *carving)
     try:
         start = _tumble_start(steady, carving[0], carving, tangency)
         inertia = np.asarray(start.mesh.moment_inertia, dtype=np.float64)
@@ -159,7 +162,9 @@ def _split(root: Path, config: PipelineConfig) -> list[tuple[int, float, float, 
                 shape.sfm.pad_px,
                 shape.pixel_band_px,
             )
-            status += "; " + _tumble_report(args, carving, truth, fragment_id, shape.tangency)
+            status += "; " + _tumble_report(
+                steady, args, carving, truth, fragment_id, shape.tangency
+            )
             out.append((track_id, fit_s, total_s - fit_s - check_s, check_s, status))
         except GeometryError as exc:
             out.append((track_id, np.nan, np.nan, np.nan, str(exc)))
