@@ -3,7 +3,7 @@ when no ``PREFECT_API_URL`` is set, a server that stops answering ends the run) 
 process (a signal ends it at once).
 
 The work runs in a thread; the main thread waits for it and owns the signals. SIGINT or
-SIGTERM, or a Prefect API that has not answered for :data:`LOST_AFTER_S`, print one line and
+SIGTERM, or a Prefect API that has not answered for :func:`lost_after_s`, print one line and
 end the process at once (a stuck Prefect call or a running experiment would otherwise hold
 it). Nothing is lost by that: every write in the store is atomic, every finished step has its
 manifest entry, and the next run continues from them. The segmentation pool's workers and the
@@ -30,7 +30,7 @@ from fragtrack.commands.prefect_server import (
     stop,
     temporary_server,
 )
-from fragtrack.errors import FragtrackError
+from fragtrack.errors import ConfigError, FragtrackError
 
 T = TypeVar("T")
 
@@ -39,6 +39,8 @@ STARTUP_TIMEOUT_S = "120"
 """Prefect waits 20 s by default: too short for a loaded 2-core machine."""
 LOST_AFTER_S = 20.0
 """A Prefect API that has not answered a health check for this long is lost: the run stops."""
+LOST_AFTER_ENV = "FRAGTRACK_API_LOST_AFTER_S"
+"""Sets that time for a run (a slow network to a remote server may want more)."""
 EXIT_API_LOST = 4
 """Exit code of a run whose Prefect API was lost (what finished is stored; run it again)."""
 _POLL_S = 2.0
@@ -103,6 +105,30 @@ def _start_server(stack: ExitStack) -> TemporaryServer:
     raise AssertionError("unreachable")
 
 
+def lost_after_s() -> float:
+    """Seconds a silent Prefect API is given: ``FRAGTRACK_API_LOST_AFTER_S``, else 20.
+
+    Raises
+    ------
+    ConfigError
+        The variable is set but is not a number of seconds between 10 and 3600 (a health
+        check may take 5 s).
+    """
+    text = os.environ.get(LOST_AFTER_ENV, "").strip()
+    if not text:
+        return LOST_AFTER_S
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not 10.0 <= value <= 3600.0:
+        raise ConfigError(
+            f"environment variable {LOST_AFTER_ENV}: expected seconds between 10 and 3600, "
+            f"got {text!r}"
+        )
+    return value
+
+
 def run_guarded(
     work: Callable[[], T],
     *,
@@ -111,7 +137,7 @@ def run_guarded(
     cleanup: list[Callable[[], Any]] | None = None,
 ) -> T:
     """Run ``work`` in a thread and return its result (or raise its error); a stop signal,
-    or ``api_url`` silent for :data:`LOST_AFTER_S`, ends the process with a message.
+    or ``api_url`` silent for :func:`lost_after_s`, ends the process with a message.
 
     From another thread ``work`` is just called: only the main thread has signal handlers.
     """
@@ -130,6 +156,7 @@ def run_guarded(
         name = signal.Signals(signum).name
         _end(128 + signum, f"stopped by {name}{_resume_hint(store)}", cleanup)
 
+    lost_after = lost_after_s() if api_url else LOST_AFTER_S
     previous = {sig: signal.signal(sig, on_signal) for sig in _STOP_SIGNALS}
     thread = threading.Thread(
         target=contextvars.copy_context().run, args=(target,), name="fragtrack-run", daemon=True
@@ -139,10 +166,10 @@ def run_guarded(
         thread.start()
         while thread.is_alive():
             thread.join(0.5)
-            if watch is not None and watch.silent_s() > LOST_AFTER_S:
+            if watch is not None and watch.silent_s() > lost_after:
                 _end(
                     EXIT_API_LOST,
-                    f"the Prefect API at {api_url} has not answered for {LOST_AFTER_S:g} s; "
+                    f"the Prefect API at {api_url} has not answered for {lost_after:g} s; "
                     f"the run stops here{_resume_hint(store)}",
                     cleanup,
                 )

@@ -1,17 +1,20 @@
 """A run ends, whatever happens to it: a Prefect server lost mid-run ends the command within
-60 s with a message and exit code 4; a killed run (SIGTERM, SIGINT, SIGKILL), in this process
-or on Prefect, leaves no process behind after 10 s; the next run reuses every finished step."""
+60 s with a message and exit code 4 (the tests give a lost API 10 s, not the default 20 s);
+a killed run (SIGTERM, SIGINT, SIGKILL), in this process or on Prefect, leaves no process
+behind after 10 s; the next run reuses every finished step."""
 
 from __future__ import annotations
 
 import json
+import os
 import signal
 import time
 from pathlib import Path
 
 import pytest
 
-from fragtrack.commands.prefect_run import EXIT_API_LOST
+from fragtrack.commands.prefect_run import EXIT_API_LOST, LOST_AFTER_ENV, lost_after_s
+from fragtrack.errors import ConfigError
 from tests.reliability.processes import (
     descendants,
     fragtrack_env,
@@ -25,6 +28,9 @@ from tests.reliability.processes import (
 )
 
 pytestmark = pytest.mark.slow
+
+LOST_AFTER = "10"
+"""Seconds a silent API is given in these tests: a health check may take 5 s, polled every 2 s."""
 
 POOL = "multiprocessing.spawn"
 SERVER = "fragtrack.commands.prefect_server"
@@ -89,7 +95,7 @@ def test_killed_prefect_run_leaves_no_server_and_no_pool(archive, tmp_path, sig)
 def test_lost_server_ends_the_run_and_the_next_run_reuses_finished_steps(archive, tmp_path):
     store = tmp_path / "store"
     with prefect_server(tmp_path / "server-home") as (api, server):
-        env = fragtrack_env(tmp_path / "home", api_url=api)
+        env = fragtrack_env(tmp_path / "home", api_url=api) | {LOST_AFTER_ENV: LOST_AFTER}
         args = ["run", str(archive), "--store", str(store), "--quiet"]
         process = start_fragtrack(args, env, tmp_path / "run")
         children = wait_for_children(process, (POOL,), timeout_s=180)
@@ -129,7 +135,7 @@ def test_lost_server_ends_the_run_and_the_next_run_reuses_finished_steps(archive
 
 _GUARDED = """
 import http.server, sys, threading, time
-from fragtrack.commands.prefect_run import LOST_AFTER_S, run_guarded
+from fragtrack.commands.prefect_run import lost_after_s, run_guarded
 
 class Refusing(http.server.BaseHTTPRequestHandler):
     def do_GET(self):
@@ -142,7 +148,7 @@ class Refusing(http.server.BaseHTTPRequestHandler):
 server = http.server.HTTPServer(("127.0.0.1", 0), Refusing)
 threading.Thread(target=server.serve_forever, daemon=True).start()
 api = f"http://127.0.0.1:{server.server_port}/api" if sys.argv[1] == "up" else sys.argv[1]
-work_s = LOST_AFTER_S + (6 if sys.argv[1] == "up" else 60)
+work_s = lost_after_s() + (6 if sys.argv[1] == "up" else 60)
 print(run_guarded(lambda: time.sleep(work_s) or "done", api_url=api), flush=True)
 """
 
@@ -154,11 +160,22 @@ def test_an_api_that_answers_is_not_lost_and_one_that_does_not_is(api, tmp_path)
 
     started = time.monotonic()
     done = subprocess.run(
-        [sys.executable, "-c", _GUARDED, api], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", _GUARDED, api],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, LOST_AFTER_ENV: LOST_AFTER},
     )
     took = time.monotonic() - started
     if api == "up":
         assert done.returncode == 0 and done.stdout.strip() == "done", done.stderr
     else:
-        assert done.returncode == EXIT_API_LOST and "has not answered for 20 s" in done.stderr
-        assert took < 40  # ended at the loss (20 s), not when the work was done (80 s)
+        assert done.returncode == EXIT_API_LOST and "has not answered for 10 s" in done.stderr
+        assert took < 30  # ended at the loss (10 s), not when the work was done (70 s)
+
+
+@pytest.mark.parametrize("value", ["soon", "0", "1e9", "nan"])
+def test_a_bad_lost_api_time_is_named(value, monkeypatch):
+    monkeypatch.setenv(LOST_AFTER_ENV, value)
+    with pytest.raises(ConfigError, match=f"{LOST_AFTER_ENV}.*between 10 and 3600"):
+        lost_after_s()

@@ -92,7 +92,8 @@ def test_the_tangencies_give_spin_velocity_and_centre_of_mass(scene):
 
 def test_carving_with_the_fitted_poses_gives_the_volume_and_a_pose_per_frame(scene):
     cameras, shape, frames, centres, _, contours, raw = scene
-    result = reconstruct_by_tangency(contours, raw, cameras, FPS, G, voxels=64)
+    config = dataclasses.replace(TangencyConfig(), tumble_spin_steps=0)  # one tumble start
+    result = reconstruct_by_tangency(contours, raw, cameras, FPS, G, config, voxels=64)
     assert result.method == "tangency" and result.motion is not None
     assert result.motion.inertia is None  # a steady spin is not taken for a tumble
     assert np.array_equal(result.frames, np.asarray(frames))
@@ -194,7 +195,8 @@ def test_a_tumble_is_fitted_where_a_steady_spin_misses(tumbling_scene):
     )
     assert swing.max() > 20.0  # the scene does tumble
     steady = fit_tangency_motion(contours, raw, cameras, FPS, G)
-    result = reconstruct_by_tangency(contours, raw, cameras, FPS, G, voxels=64)
+    config = dataclasses.replace(TangencyConfig(), tumble_spin_steps=0)  # found from one start
+    result = reconstruct_by_tangency(contours, raw, cameras, FPS, G, config, voxels=64)
     motion = result.motion
     assert motion.inertia is not None and motion.covariance.shape == (14, 14)
     assert motion.rms_mm < 0.5 * steady.rms_mm
