@@ -31,9 +31,17 @@ other (in-process, before and after; their mean divided by two is what two worke
   --limit 1`` workers; every experiment is a flow run of a deployment of the experiment flow
   (each starts a Python process of its own, as a worker does), all submitted at once.
 
+"One after the other" (``--baseline``) is by default ``fragtrack run --in-process`` of the
+whole archive in a process pinned to one core: what one worker does. ``in-process`` runs
+:func:`~fragtrack.steps.archive.run_archive_in_process` here on both cores instead: its
+segmentation pool already uses the second core, so half of it understates what two workers
+could do.
+
 Usage: ``.venv/bin/python -m benchmarks.bench_orchestration [--experiments 26] [--archive DIR]
-[--mode server|ephemeral|dask|process-pool|two-workers]`` (``--archive`` keeps the synthesized
-archive in DIR and reuses it on the next call).
+[--distinct N] [--mode server|ephemeral|dask|process-pool|two-workers] [--baseline
+one-core|in-process]`` (``--archive`` keeps the synthesized archive in DIR and reuses it on
+the next call; ``--distinct N`` synthesizes N experiments and fills the archive with
+hard-linked copies under ids of their own).
 """
 
 from __future__ import annotations
@@ -70,9 +78,25 @@ def _archive(folder: Path, args: argparse.Namespace) -> float:
         sphere_views=1,
         background_frames=3,
     )
+    distinct = min(args.distinct or args.experiments, args.experiments)
     start = time.perf_counter()
-    synthesize_archive(folder, synth)
+    synthesize_archive(folder, dataclasses.replace(synth, experiments=distinct))
+    _copy_experiments(folder, args.experiments)
     return time.perf_counter() - start
+
+
+def _copy_experiments(folder: Path, total: int) -> None:
+    """Fill the archive up to ``total`` experiments with hard-linked copies of the ones there
+    (each under an id of its own): the work of an experiment, not its data, is measured."""
+    originals = sorted(p.parent for p in folder.glob("*/experiment.yaml"))
+    for index in range(len(originals), total):
+        source = originals[index % len(originals)]
+        target = folder / f"exp-{index:03d}"
+        shutil.copytree(source, target, copy_function=os.link)
+        manifest = target / "experiment.yaml"
+        text = manifest.read_text()
+        manifest.unlink()  # a link: the original keeps its id
+        manifest.write_text(text.replace(f"id: {source.name}", f"id: {target.name}", 1))
 
 
 def _cpu_self() -> float:
@@ -109,6 +133,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--size", type=int, default=256)
     parser.add_argument("--max-concurrent", type=int, default=4)
     parser.add_argument("--archive", type=Path, help="keep (and reuse) the archive here")
+    parser.add_argument(
+        "--distinct",
+        type=int,
+        default=0,
+        help="synthesize this many experiments and fill the archive with copies (0: all)",
+    )
+    parser.add_argument(
+        "--baseline",
+        choices=("one-core", "in-process"),
+        default="one-core",
+        help="two-worker modes: what 'one after the other' is (module docstring)",
+    )
     parser.add_argument(
         "--mode",
         choices=("server", "ephemeral", "dask", "process-pool", "two-workers"),
@@ -356,6 +392,26 @@ def _on_process_pool(archive: Path, store_url: str, log_dir: Path) -> dict:
     return {"completed": states.count("Completed"), "states": states, "wall_s": wall}
 
 
+def _on_one_core(archive: Path, store: Path, log: Path) -> float:
+    """``fragtrack run --in-process`` on the archive, pinned to one core (a worker's share)."""
+    import subprocess
+
+    core = min(os.sched_getaffinity(0))
+    command = [sys.executable, "-m", "fragtrack.cli", "run", str(archive)]
+    command += ["--store", str(store), "--in-process", "--quiet"]
+    start = time.perf_counter()
+    with log.open("wb") as out:
+        done = subprocess.run(
+            command,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            preexec_fn=lambda: os.sched_setaffinity(0, {core}),
+        )
+    wall = time.perf_counter() - start
+    assert done.returncode == 0, log.read_text()[-2000:]
+    return wall
+
+
 def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> int:
     """``--mode dask`` and ``--mode process-pool`` (module docstring)."""
     home = tempfile.mkdtemp(prefix="fragtrack-bench-prefect-")
@@ -373,6 +429,8 @@ def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> 
             synth_s = _archive(archive, args)
 
             def one_after_the_other(name: str) -> float:
+                if args.baseline == "one-core":
+                    return _on_one_core(archive, root / name, root / f"{name}.log")
                 start = time.perf_counter()
                 results = run_archive_in_process(
                     archive, ArtifactStore(root / name), PipelineConfig()
@@ -403,8 +461,13 @@ def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> 
         f"experiments: {n} ({args.fragments} fragments, {args.frames} frames of "
         f"{args.size}² px)" + (f", synthesized in {synth_s:.1f} s" if synth_s else "")
     )
+    how = (
+        "`fragtrack run --in-process` on one core"
+        if args.baseline == "one-core"
+        else ("in-process, both cores")
+    )
     print(
-        f"one after the other (in-process): {sequential:7.2f} s (before {before:.2f} s, after "
+        f"one after the other ({how}): {sequential:7.2f} s (before {before:.2f} s, after "
         f"{after:.2f} s); divided by two: {sequential / 2:.2f} s"
     )
     where = {

@@ -320,7 +320,8 @@ def background_digest(
 
 
 def segment_processes(orchestration: OrchestrationConfig) -> int:
-    """How many processes segment chunks (``orchestration.segment_processes``, 0 resolved)."""
+    """How many processes segment chunks (``orchestration.segment_processes``; 0: one per core
+    this process may run on, so a run pinned to cores, e.g. by ``taskset``, uses those)."""
     if orchestration.segment_processes < 0:
         raise InputError(
             f"is {orchestration.segment_processes}",
@@ -329,7 +330,14 @@ def segment_processes(orchestration: OrchestrationConfig) -> int:
         )
     if orchestration.segment_processes:
         return orchestration.segment_processes
-    return 1 if orchestration.task_runner == "dask" else os.cpu_count() or 1
+    return 1 if orchestration.task_runner == "dask" else usable_cores()
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity where the system has one)."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return os.cpu_count() or 1
 
 
 def _segment_here(

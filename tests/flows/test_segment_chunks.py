@@ -94,8 +94,28 @@ def test_chunk_segmentation_processes_resolve_from_the_runner() -> None:
     from fragtrack.errors import InputError
     from fragtrack.steps.segment import segment_processes
 
-    assert segment_processes(OrchestrationConfig()) == max(os.cpu_count() or 1, 1)
+    assert segment_processes(OrchestrationConfig()) == len(os.sched_getaffinity(0))
     assert segment_processes(OrchestrationConfig(task_runner="dask")) == 1
     assert segment_processes(OrchestrationConfig(segment_processes=3)) == 3
     with pytest.raises(InputError, match=r"segment_processes.*is -1"):
         segment_processes(OrchestrationConfig(segment_processes=-1))
+
+
+def test_a_run_pinned_to_one_core_segments_in_one_process() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "from fragtrack.config import OrchestrationConfig;"
+        "from fragtrack.steps.segment import segment_processes;"
+        "print(segment_processes(OrchestrationConfig()))"
+    )
+    core = min(os.sched_getaffinity(0))
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        preexec_fn=lambda: os.sched_setaffinity(0, {core}),
+    )
+    assert done.stdout.strip() == "1"
