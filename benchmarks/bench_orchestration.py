@@ -55,6 +55,7 @@ import shutil
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -138,6 +139,14 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=0,
         help="synthesize this many experiments and fill the archive with copies (0: all)",
+    )
+    parser.add_argument(
+        "--baseline-runs",
+        type=int,
+        choices=(0, 1, 2),
+        default=2,
+        help="two-worker modes: the sequential run before and after (2), before only (1), or "
+        "none (0: no ratio, the CPU split only)",
     )
     parser.add_argument(
         "--baseline",
@@ -274,8 +283,29 @@ def _prefect_env(home: str) -> None:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy is imported
 
 
-def _on_dask(archive: Path, store_url: str, max_concurrent: int) -> dict:
-    """The archive flow with every experiment's tasks on one two-worker Dask cluster."""
+def _tree_cpu() -> dict[str, float]:
+    """CPU seconds so far of this process with its reaped children (``here``), of the live
+    Prefect server (``server``) and of every other live descendant with its reaped children
+    (``workers``: Dask workers, process workers and their flow runs, pools)."""
+    import psutil
+
+    cpu = {"here": _cpu_self(), "server": 0.0, "workers": 0.0}
+    for child in psutil.Process().children(recursive=True):
+        try:
+            times = child.cpu_times()
+            command = " ".join(child.cmdline())
+        except psutil.Error:
+            continue
+        total = times.user + times.system + times.children_user + times.children_system
+        cpu["server" if "uvicorn" in command else "workers"] += total
+    return cpu
+
+
+def _on_dask(
+    archive: Path, store_url: str, max_concurrent: int, measure: Callable[[], None] | None = None
+) -> dict:
+    """The archive flow with every experiment's tasks on one two-worker Dask cluster;
+    ``measure()`` is called before the cluster closes."""
     from distributed import LocalCluster
 
     from flows.archive import archive_flow
@@ -286,12 +316,15 @@ def _on_dask(archive: Path, store_url: str, max_concurrent: int) -> dict:
         config = {
             "orchestration": {"task_runner": "dask", "dask_address": cluster.scheduler_address}
         }
-        return archive_flow(
+        result = archive_flow(
             archive_url=str(archive),
             store_url=store_url,
             config=config,
             max_concurrent=max_concurrent,
         )
+        if measure is not None:
+            measure()
+        return result
 
 
 async def _deploy_experiment_flow(pool: str) -> str:
@@ -342,8 +375,11 @@ async def _run_deployments(deployment: str, runs: list[dict], timeout_s: float) 
             await asyncio.sleep(0.5)
 
 
-def _on_process_pool(archive: Path, store_url: str, log_dir: Path) -> dict:
-    """Every experiment a flow run on a process work pool served by two workers."""
+def _on_process_pool(
+    archive: Path, store_url: str, log_dir: Path, measure: Callable[[], None] | None = None
+) -> dict:
+    """Every experiment a flow run on a process work pool served by two workers;
+    ``measure()`` is called before the workers stop."""
     import asyncio
     import signal
     import subprocess
@@ -379,6 +415,8 @@ def _on_process_pool(archive: Path, store_url: str, log_dir: Path) -> dict:
         start = time.perf_counter()
         states = asyncio.run(_run_deployments(deployment, runs, timeout_s=3600))
         wall = time.perf_counter() - start
+        if measure is not None:
+            measure()
     finally:
         for worker in workers:
             with contextlib.suppress(ProcessLookupError):
@@ -438,21 +476,29 @@ def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> 
                 assert all(r.status == "completed" for r in results), results
                 return time.perf_counter() - start
 
-            before = one_after_the_other("store-sequential-1")
+            cpu_start = _cpu_self()
+            before = one_after_the_other("store-sequential-1") if args.baseline_runs else 0.0
+            cpu_sequential = _cpu_self() - cpu_start
             modes = ("dask", "process-pool") if args.mode == "two-workers" else (args.mode,)
-            walls = {}
+            walls, cpus = {}, {}
             for mode in modes:
                 store_url = str(root / f"store-{mode}")
                 with prefect_test_harness(server_startup_timeout=120):
+                    first = _tree_cpu()
+
+                    def measure(mode: str = mode, first: dict = first) -> None:
+                        last = _tree_cpu()
+                        cpus[mode] = {key: last[key] - first[key] for key in first}
+
                     start = time.perf_counter()
                     if mode == "dask":
-                        result = _on_dask(archive, store_url, args.max_concurrent)
+                        result = _on_dask(archive, store_url, args.max_concurrent, measure)
                         walls[mode] = time.perf_counter() - start
                     else:
-                        result = _on_process_pool(archive, store_url, root)
+                        result = _on_process_pool(archive, store_url, root, measure)
                         walls[mode] = result["wall_s"]
                 assert result["completed"] == args.experiments, result
-            after = one_after_the_other("store-sequential-2")
+            after = one_after_the_other("store-sequential-2") if args.baseline_runs > 1 else before
     finally:
         shutil.rmtree(home, ignore_errors=True)
     n = args.experiments
@@ -474,8 +520,18 @@ def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> 
         "dask": f"two-worker Dask cluster, max_concurrent {args.max_concurrent}",
         "process-pool": "process work pool, two workers (limit 1 each), one flow run each",
     }
+    print(f"  CPU of the first: {cpu_sequential:7.1f} s ({cpu_sequential / n:.2f} s/experiment)")
     for mode, wall in walls.items():
-        print(f"{where[mode]}: {wall:7.2f} s, {wall / (sequential / 2):.2f}× the sequential / 2")
+        ratio = f", {wall / (sequential / 2):.2f}× the sequential / 2" if sequential else ""
+        print(f"{where[mode]}: {wall:7.2f} s{ratio}")
+        cpu = cpus.get(mode, {})
+        if cpu:
+            total = sum(cpu.values())
+            print(
+                f"  CPU: {total:7.1f} s ({total / n:.2f} s/experiment): workers "
+                f"{cpu['workers']:.1f} s, this process {cpu['here']:.1f} s, Prefect server "
+                f"{cpu['server']:.1f} s"
+            )
     print(f"load average at the start: {load[0]:.1f}, at the end: {os.getloadavg()[0]:.1f}")
     return 0
 
