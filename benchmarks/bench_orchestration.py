@@ -29,7 +29,13 @@ other (in-process, before and after; their mean divided by two is what two worke
   (``orchestration.task_runner: dask``, ``dask_address`` the cluster's scheduler);
 * ``--mode process-pool``: a Prefect process work pool with two ``prefect worker start
   --limit 1`` workers; every experiment is a flow run of a deployment of the experiment flow
-  (each starts a Python process of its own, as a worker does), all submitted at once.
+  (each starts a Python process of its own, as a worker does), all submitted at once. Each
+  worker being one core's share, a flow run segments in its own process
+  (``orchestration.segment_processes: 1``, as on Dask); ``--pool-processes`` leaves the
+  default, a segmentation pool of a process per core in every flow run.
+
+Both report the CPU seconds of every process taking part: the workers (with the flow runs
+and pools they reaped), this process (the archive flow, Dask's scheduler), the Prefect server.
 
 "One after the other" (``--baseline``) is by default ``fragtrack run --in-process`` of the
 whole archive in a process pinned to one core: what one worker does. ``in-process`` runs
@@ -139,6 +145,12 @@ def main(argv: list[str] | None = None) -> int:
         type=int,
         default=0,
         help="synthesize this many experiments and fill the archive with copies (0: all)",
+    )
+    parser.add_argument(
+        "--pool-processes",
+        action="store_true",
+        help="process-pool mode: each flow run segments in a pool of a process per core (the "
+        "default segment_processes), not in its own process",
     )
     parser.add_argument(
         "--baseline-runs",
@@ -376,7 +388,12 @@ async def _run_deployments(deployment: str, runs: list[dict], timeout_s: float) 
 
 
 def _on_process_pool(
-    archive: Path, store_url: str, log_dir: Path, measure: Callable[[], None] | None = None
+    archive: Path,
+    store_url: str,
+    log_dir: Path,
+    measure: Callable[[], None] | None = None,
+    *,
+    one_process: bool = True,
 ) -> dict:
     """Every experiment a flow run on a process work pool served by two workers;
     ``measure()`` is called before the workers stop."""
@@ -408,8 +425,16 @@ def _on_process_pool(
         for index in range(2)
     ]
     try:
+        # each worker is one core's share: its flow run segments in its own process, as a
+        # Dask worker does (a pool of a process per core in each would double the processes)
+        config = {"orchestration": {"segment_processes": 1}} if one_process else None
         runs = [
-            {"experiment_dir": str(folder), "store_url": store_url, "experiment_id": folder.name}
+            {
+                "experiment_dir": str(folder),
+                "store_url": store_url,
+                "experiment_id": folder.name,
+                "config": config,
+            }
             for folder in discover_experiments(archive)
         ]
         start = time.perf_counter()
@@ -495,7 +520,9 @@ def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> 
                         result = _on_dask(archive, store_url, args.max_concurrent, measure)
                         walls[mode] = time.perf_counter() - start
                     else:
-                        result = _on_process_pool(archive, store_url, root, measure)
+                        result = _on_process_pool(
+                            archive, store_url, root, measure, one_process=not args.pool_processes
+                        )
                         walls[mode] = result["wall_s"]
                 assert result["completed"] == args.experiments, result
             after = one_after_the_other("store-sequential-2") if args.baseline_runs > 1 else before
@@ -518,7 +545,8 @@ def _two_workers(args: argparse.Namespace, load: tuple[float, float, float]) -> 
     )
     where = {
         "dask": f"two-worker Dask cluster, max_concurrent {args.max_concurrent}",
-        "process-pool": "process work pool, two workers (limit 1 each), one flow run each",
+        "process-pool": "process work pool, two workers (limit 1 each), one flow run each"
+        + (", segmentation pools" if args.pool_processes else ", segment_processes 1"),
     }
     print(f"  CPU of the first: {cpu_sequential:7.1f} s ({cpu_sequential / n:.2f} s/experiment)")
     for mode, wall in walls.items():
