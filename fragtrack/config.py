@@ -383,16 +383,18 @@ class OrchestrationConfig(Checked):
     digest_mode: Literal["stat", "head", "content"] = "stat"
     """How frame sources are digested for cache keys (see fragtrack.io.manifest)."""
     task_runner: Literal["threads", "dask"] = "threads"
-    """Task runner of an experiment: threads in the flow's process, or a Dask cluster."""
+    """Task runner of an experiment: threads in the flow's process, or a Dask cluster (each
+    worker thread one core's share: OpenCV runs one thread in its tasks)."""
     dask_address: str = ""
     """Address of a running Dask scheduler; empty starts a local cluster."""
     dask_workers: int = 2
     """Worker processes of the local Dask cluster when no address is given."""
     segment_processes: int = 0
     """Processes that segment the frame chunks (one pool per run, shared by its tasks): 0 is
-    one per CPU core with the ``threads`` runner and none with ``dask`` (its workers are
-    processes already); 1 segments in the task's own thread. Segmentation holds the GIL for
-    much of its time, so chunk tasks in threads slow each other (benchmarks/RESULTS.md)."""
+    one per CPU core this process may use (its affinity) with the ``threads`` runner and none
+    with ``dask`` (its workers are processes already); 1 segments in the task's own thread.
+    Segmentation holds the GIL for much of its time, so chunk tasks in threads slow each other
+    (benchmarks/RESULTS.md). Workers that share a machine want 1 each."""
 
 
 @dataclass(frozen=True)

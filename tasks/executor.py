@@ -9,6 +9,7 @@ problems go to the task run's log.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from typing import Any
 
@@ -34,6 +35,7 @@ from tasks.retry import retry_on_transient_io
 )
 def step_task(unit: WorkUnit, store_spec: dict[str, Any], settings: PipelineConfig) -> Any:
     """Run one unit (the store travels as URL + options); ``Cached`` when it was fresh."""
+    one_opencv_thread_on_dask()
     store = ArtifactStore(store_spec["url"], storage_options=store_spec["storage_options"])
     reference = execute_unit(unit, store, settings)
     logger = get_run_logger()
@@ -44,6 +46,24 @@ def step_task(unit: WorkUnit, store_spec: dict[str, Any], settings: PipelineConf
             name="Cached", message="outputs stored with unchanged inputs", data=reference
         )
     return reference
+
+
+def one_opencv_thread_on_dask() -> bool:
+    """On a Dask worker, OpenCV gets one thread: each of the worker's threads is one core's
+    share, and OpenCV's own threads would only contend for the cores of the other tasks.
+    Returns whether this runs on a Dask worker."""
+    if "distributed" not in sys.modules:  # imported by every Dask worker; not otherwise
+        return False
+    from distributed import get_worker
+
+    try:
+        get_worker()
+    except ValueError:  # not in a worker's task
+        return False
+    import cv2
+
+    cv2.setNumThreads(1)
+    return True
 
 
 class PrefectExecutor:

@@ -33,3 +33,27 @@ def test_dask_cluster_run_matches_thread_run(prefect_server, tmp_path):
     # the dask step ran in a worker process, the thread step in this one
     assert entries["threads"].worker.endswith(f":{os.getpid()}")
     assert not entries["dask"].worker.endswith(f":{os.getpid()}")
+
+
+def test_opencv_runs_one_thread_in_a_dask_task_and_is_left_alone_elsewhere():
+    import cv2
+    from distributed import Client, LocalCluster
+
+    from tasks.executor import one_opencv_thread_on_dask
+
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(2)
+        assert one_opencv_thread_on_dask() is False and cv2.getNumThreads() == 2
+        with (
+            LocalCluster(
+                n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+            ) as cluster,
+            Client(cluster) as client,
+        ):
+            on_worker = client.submit(
+                lambda: (one_opencv_thread_on_dask(), cv2.getNumThreads())
+            ).result()
+        assert on_worker == (True, 1)
+    finally:
+        cv2.setNumThreads(before)
