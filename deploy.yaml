@@ -18,6 +18,10 @@
 # OPENBLAS_NUM_THREADS=1: tasks run in threads and chunk processes, one core each; BLAS threads
 # on top of them made runs up to 4x slower at random (benchmarks/RESULTS.md, orchestration).
 # The process pool inherits the worker's environment: start that worker with it set too.
+# Several workers on one machine: pin each to its cores (`taskset -c 0 prefect worker start
+# ...`; a run segments in a process per core it may use) or give the runs
+# `orchestration: {segment_processes: 1}`; each unpinned run otherwise starts a process per
+# core of the machine (benchmarks/RESULTS.md, two workers).
 # Mask R-CNN segmentation needs its weights file in the run's config (docs/maskrcnn.md).
 name: fragtrack
 prefect-version: ">=3.1,<4"
